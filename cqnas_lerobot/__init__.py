@@ -1,0 +1,14 @@
+"""cqnas_lerobot: CQN-AS offline-to-online RL on LeRobot datasets.
+
+Importing the package registers the `cqnas` policy config and the `cqnas_metaworld` env config with
+LeRobot (lerobot-train / lerobot-eval import it through the `lerobot_policy_cqnas` distribution).
+"""
+
+from cqnas_lerobot.envs import CQNASMetaWorldEnvConfig
+try:  # TEMP until the policy lands
+    from cqnas_lerobot.policy import CQNASConfig
+except ImportError:
+    CQNASConfig = None
+
+__version__ = "0.1.0"
+__all__ = ["CQNASConfig", "CQNASMetaWorldEnvConfig", "__version__"]

@@ -1,0 +1,51 @@
+"""The one batch layout that the critic trains on, whoever builds it.
+
+`lerobot-train` builds it with LeRobotDataset + delta_timestamps; `cqnas-train` builds the very same
+layout from its in-memory samplers (demo cache, online replay). So `CQNASPolicy.forward` has one input
+format, and the numbers are the same under both trainers.
+
+For frame stack S, action sequence length K and bootstrap horizon H (H = n for an n-step backup, H = K
+for the chunked backup), an item for time t holds (T = S + H observation slots):
+
+    observation.state               float32 [T, D_s]        frames t-S+1 .. t+H (raw, un-normalised)
+    observation.images.<cam>        uint8 or float [T, 3, h, w]   same frames (uint8 0..255 or float 0..1)
+    observation.state_is_pad        bool [T]                True where the frame lies outside the episode
+    observation.images.<cam>_is_pad bool [T]
+    action                          float32 [K, D_a]        a_t .. a_{t+K-1} (raw; past the end: edge-padded)
+    action_is_pad                   bool [K]
+    next.reward                     float32 [H]             r_t .. r_{t+H-1}
+    next.reward_is_pad              bool [H]
+    demo                            bool []                 optional: sample is from a successful (demo) episode
+    episode_index                   int64 []
+
+Slots 0..S-1 are the stacked observation at t; slots H..H+S-1 are the stacked observation at t+H.
+Frames before the episode start repeat the first frame (LeRobot's padding); the bootstrap is cut
+(discount 0) when the frame t+H lies past the episode end, i.e. observation.state_is_pad[S-1+H].
+"""
+
+OBS_STATE = "observation.state"
+OBS_IMAGE = "observation.image"
+OBS_IMAGES_PREFIX = "observation.images."
+ACTION = "action"
+REWARD = "next.reward"
+DONE = "next.done"
+SUCCESS = "next.success"
+DEMO = "demo"
+PAD_SUFFIX = "_is_pad"
+
+
+def observation_delta_indices(frame_stack: int, horizon: int) -> list[int]:
+    """Frame offsets of the observation window: t-S+1 .. t+H (one window covers both stacks)."""
+    return list(range(-(frame_stack - 1), horizon + 1))
+
+
+def action_delta_indices(action_sequence: int) -> list[int]:
+    return list(range(action_sequence))
+
+
+def reward_delta_indices(horizon: int) -> list[int]:
+    return list(range(horizon))
+
+
+def is_image_key(key: str) -> bool:
+    return key == OBS_IMAGE or key.startswith(OBS_IMAGES_PREFIX)

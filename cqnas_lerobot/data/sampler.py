@@ -1,0 +1,319 @@
+"""Random-access window sampler over flat in-memory episode arrays, in the batch_layout format.
+
+`EpisodeBuffer` keeps every frame once (states [N, D], actions [N, A], rewards [N], images [N, 3, h, w]
+uint8) with per-frame episode bounds and a per-episode demo flag. A batch for frame stack S, action
+sequence K and horizon H is gathered with vectorised index arithmetic, exactly as LeRobotDataset with
+delta_timestamps from `batch_layout.*_delta_indices` would return it: indices clamped into the episode
+(edge padding: first frame repeated before the start, last frame/action after the end) and `*_is_pad`
+True where the unclamped index lies outside the episode.
+
+The online replay buffer reuses it: `append_episode(...)` for finished episodes, `set_demo(...)` to
+relabel a successful online episode as a demo, `sample(batch_size, rng, demo_only=...)`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+import torch
+
+from cqnas_lerobot.batch_layout import (
+    ACTION,
+    DEMO,
+    OBS_STATE,
+    PAD_SUFFIX,
+    REWARD,
+    action_delta_indices,
+    observation_delta_indices,
+    reward_delta_indices,
+)
+
+EPISODE_INDEX = "episode_index"
+
+
+def _grow(arr: np.ndarray, capacity: int) -> np.ndarray:
+    new = np.zeros((capacity, *arr.shape[1:]), dtype=arr.dtype)
+    new[: len(arr)] = arr
+    return new
+
+
+class EpisodeBuffer:
+    """Episodes stored back to back in flat arrays; samples batch_layout windows.
+
+    Args:
+        frame_stack: S, stacked observation frames (t-S+1 .. t).
+        action_sequence: K, actions a_t .. a_{t+K-1}.
+        horizon: H, bootstrap horizon (observation slots T = S + H, rewards r_t .. r_{t+H-1}).
+        action_dim: size of the action vector.
+        state_dim: size of the state vector, or None for pixels only.
+        image_shapes: {feature key: (3, h, w)} of the uint8 cameras (empty: state only).
+        state_key: batch key of the state (observation.state).
+        capacity: initial number of frames allocated; storage doubles when it fills up.
+    """
+
+    def __init__(
+        self,
+        frame_stack: int,
+        action_sequence: int,
+        horizon: int,
+        action_dim: int,
+        state_dim: int | None = None,
+        image_shapes: Mapping[str, tuple[int, int, int]] | None = None,
+        state_key: str = OBS_STATE,
+        capacity: int = 1024,
+    ):
+        if frame_stack < 1 or action_sequence < 1 or horizon < 1:
+            raise ValueError(
+                f"frame_stack={frame_stack}, action_sequence={action_sequence}, horizon={horizon}: all must be >= 1"
+            )
+        if state_dim is None and not image_shapes:
+            raise ValueError("EpisodeBuffer needs a state (state_dim) or at least one camera (image_shapes)")
+        self.frame_stack, self.action_sequence, self.horizon = frame_stack, action_sequence, horizon
+        self.state_key = state_key
+        self.obs_offsets = np.asarray(observation_delta_indices(frame_stack, horizon), dtype=np.int64)
+        self.action_offsets = np.asarray(action_delta_indices(action_sequence), dtype=np.int64)
+        self.reward_offsets = np.asarray(reward_delta_indices(horizon), dtype=np.int64)
+
+        capacity = max(int(capacity), 1)
+        self._n = 0  # frames stored
+        self._states = np.zeros((capacity, state_dim), np.float32) if state_dim is not None else None
+        self._actions = np.zeros((capacity, action_dim), np.float32)
+        self._rewards = np.zeros((capacity,), np.float32)
+        self._dones = np.zeros((capacity,), bool)
+        self._images = {k: np.zeros((capacity, *s), np.uint8) for k, s in (image_shapes or {}).items()}
+        self._frame_episode = np.zeros((capacity,), np.int64)  # internal episode id of each frame
+        self._frame_start = np.zeros((capacity,), np.int64)  # first frame of the frame's episode
+        self._frame_end = np.zeros((capacity,), np.int64)  # one past its last frame
+        # per episode (internal id = position in these lists)
+        self._ep_start: list[int] = []
+        self._ep_length: list[int] = []
+        self._ep_index: list[int] = []  # the episode_index reported in batches
+        self._ep_demo: list[bool] = []
+        self._demo_frames: np.ndarray | None = None  # cached flat indices of demo frames
+
+    # ── construction ──────────────────────────────────────────────────
+    @classmethod
+    def from_arrays(
+        cls,
+        frame_stack: int,
+        action_sequence: int,
+        horizon: int,
+        *,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        episode_lengths: np.ndarray,
+        demo: np.ndarray,
+        episode_index: np.ndarray | None = None,
+        states: np.ndarray | None = None,
+        images: Mapping[str, np.ndarray] | None = None,
+        dones: np.ndarray | None = None,
+        state_key: str = OBS_STATE,
+    ) -> EpisodeBuffer:
+        """Adopt already concatenated arrays without copying them (the decoded frame cache stays one copy)."""
+        lengths = np.asarray(episode_lengths, dtype=np.int64)
+        n = int(lengths.sum())
+        if len(actions) != n or len(rewards) != n or (states is not None and len(states) != n):
+            raise ValueError(f"arrays have {len(actions)} frames but episode_lengths sum to {n}")
+        images = dict(images or {})
+        buf = cls(
+            frame_stack,
+            action_sequence,
+            horizon,
+            action_dim=actions.shape[1],
+            state_dim=None if states is None else states.shape[1],
+            image_shapes={k: v.shape[1:] for k, v in images.items()},
+            state_key=state_key,
+            capacity=1,
+        )
+        buf._states = None if states is None else np.ascontiguousarray(states, dtype=np.float32)
+        buf._actions = np.ascontiguousarray(actions, dtype=np.float32)
+        buf._rewards = np.ascontiguousarray(rewards, dtype=np.float32)
+        buf._dones = np.zeros(n, bool) if dones is None else np.asarray(dones, dtype=bool)
+        for k, v in images.items():
+            if v.dtype != np.uint8 or v.ndim != 4 or len(v) != n:
+                raise ValueError(f"images['{k}'] must be uint8 [{n}, 3, h, w], got {v.dtype} {v.shape}")
+        buf._images = {k: np.ascontiguousarray(v) for k, v in images.items()}
+        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+        buf._frame_episode = np.repeat(np.arange(len(lengths), dtype=np.int64), lengths)
+        buf._frame_start = np.repeat(starts, lengths)
+        buf._frame_end = np.repeat(starts + lengths, lengths)
+        buf._ep_start = starts.tolist()
+        buf._ep_length = lengths.tolist()
+        idx = np.arange(len(lengths)) if episode_index is None else np.asarray(episode_index)
+        buf._ep_index = [int(i) for i in idx]
+        buf._ep_demo = [bool(d) for d in np.asarray(demo)]
+        buf._n = n
+        return buf
+
+    def _ensure_capacity(self, needed: int) -> None:
+        cap = len(self._actions)
+        if needed <= cap:
+            return
+        cap = max(needed, 2 * cap)
+        for name in ("_actions", "_rewards", "_dones", "_frame_episode", "_frame_start", "_frame_end"):
+            setattr(self, name, _grow(getattr(self, name)[: self._n], cap))
+        if self._states is not None:
+            self._states = _grow(self._states[: self._n], cap)
+        self._images = {k: _grow(v[: self._n], cap) for k, v in self._images.items()}
+
+    def append_episode(
+        self,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        states: np.ndarray | None = None,
+        images: Mapping[str, np.ndarray] | None = None,
+        demo: bool = False,
+        dones: np.ndarray | None = None,
+        episode_index: int | None = None,
+    ) -> int:
+        """Append one finished episode of L frames: actions [L, A], rewards [L] (r_t after a_t), states
+        [L, D], images {key: uint8 [L, 3, h, w]}, demo flag. Returns the internal episode id."""
+        actions = np.asarray(actions, dtype=np.float32)
+        length = len(actions)
+        if length < 1:
+            raise ValueError("append_episode: an episode needs at least one frame")
+        rewards = np.asarray(rewards, dtype=np.float32).reshape(length)
+        if (states is None) != (self._states is None):
+            raise ValueError(f"append_episode: this buffer {'needs' if self._states is not None else 'has no'} states")
+        images = images or {}
+        if set(images) != set(self._images):
+            raise ValueError(f"append_episode: images keys {sorted(images)} != buffer cameras {sorted(self._images)}")
+        start, end = self._n, self._n + length
+        self._ensure_capacity(end)
+        self._actions[start:end] = actions
+        self._rewards[start:end] = rewards
+        self._dones[start:end] = False if dones is None else np.asarray(dones, dtype=bool).reshape(length)
+        if states is not None:
+            self._states[start:end] = np.asarray(states, dtype=np.float32).reshape(length, -1)
+        for k, v in images.items():
+            v = np.asarray(v)
+            if v.dtype != np.uint8 or v.shape[1:] != self._images[k].shape[1:] or len(v) != length:
+                raise ValueError(
+                    f"append_episode: images['{k}'] must be uint8 [{length}, {', '.join(map(str, self._images[k].shape[1:]))}], "
+                    f"got {v.dtype} {v.shape}"
+                )
+            self._images[k][start:end] = v
+        ep = len(self._ep_start)
+        self._frame_episode[start:end] = ep
+        self._frame_start[start:end] = start
+        self._frame_end[start:end] = end
+        self._ep_start.append(start)
+        self._ep_length.append(length)
+        self._ep_index.append(ep if episode_index is None else int(episode_index))
+        self._ep_demo.append(bool(demo))
+        self._n = end
+        if demo:
+            self._demo_frames = None
+        return ep
+
+    def set_demo(self, episode: int, demo: bool = True) -> None:
+        """Relabel an episode (internal id, as returned by append_episode) as a demo or not."""
+        self._ep_demo[episode] = bool(demo)
+        self._demo_frames = None
+
+    # ── sizes ─────────────────────────────────────────────────────────
+    @property
+    def num_frames(self) -> int:
+        return self._n
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self._ep_start)
+
+    @property
+    def num_demo_episodes(self) -> int:
+        return int(sum(self._ep_demo))
+
+    @property
+    def demo_frames(self) -> np.ndarray:
+        """Flat indices of all frames of demo episodes."""
+        if self._demo_frames is None:
+            demo_eps = [e for e, d in enumerate(self._ep_demo) if d]
+            self._demo_frames = (
+                np.concatenate([np.arange(self._ep_start[e], self._ep_start[e] + self._ep_length[e]) for e in demo_eps])
+                if demo_eps
+                else np.zeros(0, np.int64)
+            )
+        return self._demo_frames
+
+    @property
+    def image_keys(self) -> list[str]:
+        return list(self._images)
+
+    # ── sampling ──────────────────────────────────────────────────────
+    def sample_indices(self, batch_size: int, rng: np.random.Generator, demo_only: bool = False) -> np.ndarray:
+        """Uniform frame indices t over all frames (or the frames of demo episodes)."""
+        if demo_only:
+            pool = self.demo_frames
+            if len(pool) == 0:
+                raise RuntimeError("demo_only sampling: the buffer holds no demo (successful) episode")
+            return pool[rng.integers(0, len(pool), size=batch_size)]
+        if self._n == 0:
+            raise RuntimeError("sampling from an empty EpisodeBuffer")
+        return rng.integers(0, self._n, size=batch_size, dtype=np.int64)
+
+    def window_indices(self, t: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(clamped flat indices [B, len(offsets)], is_pad [B, len(offsets)]) for frame indices t."""
+        t = np.asarray(t, dtype=np.int64)
+        q = t[:, None] + offsets[None, :]
+        start = self._frame_start[t][:, None]
+        end = self._frame_end[t][:, None]
+        is_pad = (q < start) | (q >= end)
+        return np.clip(q, start, end - 1), is_pad
+
+    def gather(self, t: np.ndarray) -> dict[str, torch.Tensor]:
+        """The batch_layout items for frame indices t [B]."""
+        t = np.asarray(t, dtype=np.int64)
+        obs_idx, obs_pad = self.window_indices(t, self.obs_offsets)
+        act_idx, act_pad = self.window_indices(t, self.action_offsets)
+        rew_idx, rew_pad = self.window_indices(t, self.reward_offsets)
+        obs_pad_t = torch.from_numpy(obs_pad)
+        batch: dict[str, torch.Tensor] = {}
+        if self._states is not None:
+            batch[self.state_key] = torch.from_numpy(self._states[obs_idx])
+            batch[self.state_key + PAD_SUFFIX] = obs_pad_t
+        flat = torch.from_numpy(obs_idx.reshape(-1))
+        for key, frames in self._images.items():
+            gathered = torch.from_numpy(frames).index_select(0, flat)
+            batch[key] = gathered.view(*obs_idx.shape, *frames.shape[1:])
+            batch[key + PAD_SUFFIX] = obs_pad_t.clone()
+        batch[ACTION] = torch.from_numpy(self._actions[act_idx])
+        batch[ACTION + PAD_SUFFIX] = torch.from_numpy(act_pad)
+        batch[REWARD] = torch.from_numpy(self._rewards[rew_idx])
+        batch[REWARD + PAD_SUFFIX] = torch.from_numpy(rew_pad)
+        ep = self._frame_episode[t]
+        batch[DEMO] = torch.from_numpy(np.asarray(self._ep_demo, dtype=bool)[ep])
+        batch[EPISODE_INDEX] = torch.from_numpy(np.asarray(self._ep_index, dtype=np.int64)[ep])
+        return batch
+
+    def sample(self, batch_size: int, rng: np.random.Generator, demo_only: bool = False) -> dict[str, torch.Tensor]:
+        return self.gather(self.sample_indices(batch_size, rng, demo_only))
+
+    def demo_sampler(self) -> DemoSampler:
+        return DemoSampler(self)
+
+
+class DemoSampler:
+    """View of an EpisodeBuffer that samples from its demo (successful) episodes only."""
+
+    def __init__(self, buffer: EpisodeBuffer):
+        self.buffer = buffer
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+        return self.buffer.sample(batch_size, rng, demo_only=True)
+
+    def __len__(self) -> int:
+        return len(self.buffer.demo_frames)
+
+
+def discounted_return(
+    rewards: np.ndarray | torch.Tensor, reward_is_pad: np.ndarray | torch.Tensor, gamma: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Reference n-step return over a window: sum_h gamma^h r_{t+h} over unpadded slots, and the number of
+    valid (unpadded) steps. rewards, reward_is_pad: [B, H]. For tests; the loss-side targets live in
+    cqnas_lerobot/policy/losses.py."""
+    r = np.asarray(rewards, dtype=np.float64)
+    valid = ~np.asarray(reward_is_pad, dtype=bool)
+    discounts = gamma ** np.arange(r.shape[-1])
+    return (r * valid * discounts).sum(-1), valid.sum(-1)

@@ -1,0 +1,177 @@
+"""Configuration of the CQN-AS policy (coarse-to-fine Q-network with action sequences)."""
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.configs.types import FeatureType
+from lerobot.optim import AdamWConfig
+
+from cqnas_lerobot import batch_layout
+
+BACKUPS = ("one_step", "n_step", "chunked")
+EXECUTIONS = ("temporal_ensemble", "open_loop", "first_action")
+
+
+@PreTrainedConfig.register_subclass("cqnas")
+@dataclass
+class CQNASConfig(PreTrainedConfig):
+    """Configuration for CQNASPolicy. Defaults are the paper's (Seo & Abbeel 2024, BiGym pixel setting).
+
+    With `action_sequence=1` the same code is plain CQN (Seo et al. 2024).
+
+    The parameters you will most likely change: `input_features` / `output_features` (set from the dataset),
+    `frame_stack` (4 BiGym, 8 RLBench), `action_sequence` (16 BiGym, 4 RLBench / humanoid), `bc_margin`
+    (0.01 RLBench, 0.1 BiGym), `action_margin` (0.2 RLBench), `backup` / `n_step`, `execution`, and for the
+    state-only humanoid setting `use_dueling=False, use_distributional=False, hidden_dim=1024, n_step=3`.
+
+    Args:
+        frame_stack: Observations stacked on channels (images) / concatenated (state), S.
+        action_sequence: Length K of the action sequence the critic evaluates (K = 1: CQN).
+        levels: Coarse-to-fine levels L.
+        bins: Bins B per level; the action resolution is 2 / B**L.
+        atoms: C51 atoms (used when `use_distributional`).
+        v_min, v_max: C51 support.
+        use_distributional: C51 cross-entropy critic; False: scalar Q with MSE loss.
+        use_dueling: Separate value and advantage streams (each a full network).
+        feature_dim: Width of the image and state feature projections (Linear, LayerNorm, Tanh).
+        hidden_dim: Width of the critic MLP and GRU (512 paper pixels, 1024 humanoid state runs).
+        image_mlp_layers: [Linear 512, LN, SiLU] layers before the image projection (0 in the paper).
+        image_size: Square size the encoder expects; the preprocessor resizes camera frames to it.
+        random_shift_pad: DrQ random-shift augmentation in pixels (0 disables); training only.
+        gamma: Discount.
+        backup: "one_step" (paper), "n_step" (R = n-step sum, bootstrap from s_{t+n}) or "chunked"
+            (R = sum over the K steps, bootstrap from s_{t+K}, as Q-chunking).
+        n_step: n of the "n_step" backup (3 in the paper's humanoid runs).
+        critic_lambda: Weight of the TD cross-entropy (0.1).
+        bc_lambda: Weight of each demo loss (1.0).
+        bc_margin: Margin of the demo margin loss.
+        use_margin_loss, use_dominance_loss: Switch the two demo losses (dominance needs C51).
+        critic_target_tau: Polyak rate of the target critic, applied in `update()` after every step.
+        optimizer_lr, optimizer_weight_decay, optimizer_grad_clip_norm: AdamW preset (clip 0 = off).
+        exploration_std: Gaussian noise on executed (normalised) actions when exploration is switched on.
+        execution: How select_action runs sequences: "temporal_ensemble" (paper), "open_loop" (query every
+            K steps, run the sequence), "first_action" (query every step, run a_t).
+        temporal_ensemble_m: Ensemble weight exp(-m * i), i = 0 the oldest prediction.
+        action_margin: Widens the action min/max stats by this fraction of the range on each side before
+            MIN_MAX scaling to [-1, 1] (0 default, 0.2 RLBench).
+        demo_from_episode_success: Under lerobot-train (no "demo" key in the batch) flag samples of episodes
+            whose `demo_success_key` max is > 0 (from the dataset's per-episode stats) as demos; False, or no
+            stats: every sample is a demo.
+        demo_success_key: Per-episode statistic that marks success ("next.success", else "next.reward").
+        use_bf16_autocast: Run the networks under bfloat16 autocast (large speed-up on CPUs with AMX and on
+            GPUs); losses and the GRU state stay float32. Off by default: float32 is the reference.
+    """
+
+    frame_stack: int = 4
+    action_sequence: int = 16
+    levels: int = 3
+    bins: int = 5
+    atoms: int = 51
+    v_min: float = -2.0
+    v_max: float = 2.0
+    use_distributional: bool = True
+    use_dueling: bool = True
+    feature_dim: int = 64
+    hidden_dim: int = 512
+    image_mlp_layers: int = 0
+    image_size: int = 84
+    random_shift_pad: int = 4
+
+    gamma: float = 0.99
+    backup: str = "one_step"
+    n_step: int = 3
+    critic_lambda: float = 0.1
+    bc_lambda: float = 1.0
+    bc_margin: float = 0.01
+    use_margin_loss: bool = True
+    use_dominance_loss: bool = True
+    critic_target_tau: float = 0.02
+
+    optimizer_lr: float = 5e-5
+    optimizer_weight_decay: float = 0.1
+    optimizer_grad_clip_norm: float = 0.0
+
+    exploration_std: float = 0.01
+    execution: str = "temporal_ensemble"
+    temporal_ensemble_m: float = 0.01
+
+    action_margin: float = 0.0
+    demo_from_episode_success: bool = True
+    demo_success_key: str = batch_layout.SUCCESS
+    use_bf16_autocast: bool = False
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.MEAN_STD,
+            "ENV": NormalizationMode.MEAN_STD,
+            "ACTION": NormalizationMode.MIN_MAX,
+        }
+    )
+
+    def __post_init__(self):
+        super().__post_init__()
+        positive = ("frame_stack", "action_sequence", "levels", "bins", "hidden_dim", "feature_dim", "image_size")
+        for name in positive:
+            if getattr(self, name) < 1:
+                raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}.")
+        if self.bins < 2:
+            raise ValueError(f"`bins` must be >= 2 to discretise actions, got {self.bins}.")
+        if self.use_distributional and (self.atoms < 2 or self.v_max <= self.v_min):
+            raise ValueError(f"C51 needs `atoms` >= 2 and `v_max` > `v_min`, got {self.atoms}, [{self.v_min}, {self.v_max}].")
+        if self.backup not in BACKUPS:
+            raise ValueError(f"`backup` must be one of {BACKUPS}, got {self.backup!r}.")
+        if self.backup == "n_step" and self.n_step < 1:
+            raise ValueError(f"`n_step` must be >= 1 for backup='n_step', got {self.n_step}.")
+        if self.execution not in EXECUTIONS:
+            raise ValueError(f"`execution` must be one of {EXECUTIONS}, got {self.execution!r}.")
+        if not 0.0 < self.critic_target_tau <= 1.0:
+            raise ValueError(f"`critic_target_tau` must be in (0, 1], got {self.critic_target_tau}.")
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(f"`gamma` must be in (0, 1], got {self.gamma}.")
+        if self.action_margin < 0 or self.random_shift_pad < 0 or self.exploration_std < 0:
+            raise ValueError("`action_margin`, `random_shift_pad` and `exploration_std` must be >= 0.")
+        if self.use_dominance_loss and not self.use_distributional:
+            self.use_dominance_loss = False  # the dominance loss compares return distributions: C51 only
+        if self.normalization_mapping.get("ACTION") is not NormalizationMode.MIN_MAX:
+            raise ValueError("CQN-AS discretises actions in [-1, 1]: keep normalization_mapping ACTION=MIN_MAX.")
+
+    @property
+    def horizon(self) -> int:
+        """Bootstrap horizon H: 1 (one_step), n (n_step) or K (chunked)."""
+        return {"one_step": 1, "n_step": self.n_step, "chunked": self.action_sequence}[self.backup]
+
+    @property
+    def observation_delta_indices(self) -> list[int]:
+        return batch_layout.observation_delta_indices(self.frame_stack, self.horizon)
+
+    @property
+    def action_delta_indices(self) -> list[int]:
+        return batch_layout.action_delta_indices(self.action_sequence)
+
+    @property
+    def reward_delta_indices(self) -> list[int]:
+        return batch_layout.reward_delta_indices(self.horizon)
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
+
+    def get_scheduler_preset(self) -> None:
+        return None
+
+    def validate_features(self) -> None:
+        action = self.action_feature
+        if action is None or len(action.shape) != 1:
+            raise ValueError("CQN-AS needs output_features['action'] of shape (D,): add an `action` feature to the dataset.")
+        if self.robot_state_feature is None and not self.image_features:
+            raise ValueError("CQN-AS needs `observation.state` or `observation.images.<cam>` in input_features.")
+        for key, ft in self.image_features.items():
+            if len(ft.shape) != 3 or ft.shape[0] != 3:
+                raise ValueError(f"Image feature `{key}` must be (3, H, W) channels-first, got {tuple(ft.shape)}.")
+        for key, ft in self.input_features.items():
+            if ft.type in (FeatureType.STATE, FeatureType.ENV) and len(ft.shape) != 1:
+                raise ValueError(f"State feature `{key}` must be 1-D, got {tuple(ft.shape)}: flatten it in the dataset.")
