@@ -10,8 +10,10 @@ export TOKENIZERS_PARALLELISM := false
 
 .PHONY: setup sysdeps demo test lint bench clean
 
-# Debian packages for headless MuJoCo rendering (EGL and OSMesa). Idempotent: skipped when present.
-SYS_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libglu1-mesa
+# Debian packages: headless MuJoCo rendering (EGL, OSMesa) and the FFmpeg 5 libraries torchcodec loads to
+# decode LeRobot videos (without them it falls back to PyAV with a long warning). Skipped when present.
+SYS_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libglu1-mesa \
+	libavutil57 libavcodec59 libavformat59 libavdevice59 libavfilter8 libswscale6 libswresample4
 sysdeps:
 	@missing=$$(for p in $(SYS_PKGS); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
 	if [ -n "$$missing" ]; then \

@@ -36,7 +36,9 @@ def steps_per_second(task: str, steps: int, **kwargs) -> float:
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--tasks", nargs="+", default=["drawer-open-v3", "push-v3", "pick-place-v3"])
     args = parser.parse_args()

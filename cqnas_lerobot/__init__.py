@@ -5,10 +5,7 @@ LeRobot (lerobot-train / lerobot-eval import it through the `lerobot_policy_cqna
 """
 
 from cqnas_lerobot.envs import CQNASMetaWorldEnvConfig
-try:  # TEMP until the policy lands
-    from cqnas_lerobot.policy import CQNASConfig
-except ImportError:
-    CQNASConfig = None
+from cqnas_lerobot.policy import CQNASConfig
 
 __version__ = "0.1.0"
 __all__ = ["CQNASConfig", "CQNASMetaWorldEnvConfig", "__version__"]

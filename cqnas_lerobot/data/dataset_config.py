@@ -113,6 +113,8 @@ class DatasetConfig:
         known = {f.name for f in fields(cls)}
         unknown = set(raw) - known
         if unknown:
-            raise ValueError(f"{path}: unknown DatasetConfig field(s) {sorted(unknown)}; known: {sorted(known)}")
+            raise ValueError(
+                f"{path}: unknown DatasetConfig field(s) {sorted(unknown)}; known: {sorted(known)}"
+            )
         raw.update(overrides)
         return draccus.decode(cls, raw)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cqnas_lerobot.batch_layout import OBS_IMAGE, OBS_IMAGES_PREFIX
+from cqnas_lerobot.batch_layout import ACTION, OBS_IMAGE, OBS_IMAGES_PREFIX, OBS_STATE
 from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.data.sampler import EpisodeBuffer
 
@@ -60,8 +60,6 @@ class OfflineData:
 
     def to_buffer(self, frame_stack: int, action_sequence: int, horizon: int) -> EpisodeBuffer:
         """An EpisodeBuffer over these arrays (no copy of the frame cache)."""
-        from cqnas_lerobot.batch_layout import OBS_STATE
-
         return EpisodeBuffer.from_arrays(
             frame_stack,
             action_sequence,
@@ -165,7 +163,9 @@ def _decode_video_into(
     with av.open(str(video_path)) as container:
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
-        container.seek(max(round(query_ts[0] / stream.time_base) - 1, 0), backward=True, any_frame=False, stream=stream)
+        container.seek(
+            max(round(query_ts[0] / stream.time_base) - 1, 0), backward=True, any_frame=False, stream=stream
+        )
         for frame in container.decode(stream):
             if frame.pts is None:
                 continue
@@ -390,7 +390,9 @@ def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
         for cam in cameras:
             out = np.empty((n, *image_shapes[cam]), np.uint8)
             if cam in meta.video_keys:
-                from_ts = dict(zip(ep_meta["episode_index"], ep_meta[f"videos/{cam}/from_timestamp"], strict=True))
+                from_ts = dict(
+                    zip(ep_meta["episode_index"], ep_meta[f"videos/{cam}/from_timestamp"], strict=True)
+                )
                 by_file: dict[Path, list[int]] = {}
                 for i, e in enumerate(ep_ids.tolist()):
                     by_file.setdefault(meta.root / meta.get_video_file_path(e, cam), []).append(i)
@@ -405,7 +407,11 @@ def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
 
                 col = table.column(cam).combine_chunks()
                 for i, item in enumerate(col.to_pylist()):
-                    img = Image.open(io.BytesIO(item["bytes"])) if item.get("bytes") else Image.open(item["path"])
+                    img = (
+                        Image.open(io.BytesIO(item["bytes"]))
+                        if item.get("bytes")
+                        else Image.open(item["path"])
+                    )
                     out[i] = _resize(np.asarray(img.convert("RGB")), hw).transpose(2, 0, 1)
             images[cam] = out
 
@@ -433,8 +439,6 @@ def policy_stats(data: OfflineData, action_margin: float | None = None) -> dict[
     """Normalisation stats for the policy processor, keyed like the batch (observation.state, action,
     camera keys): the dataset's meta.stats, with the action min/max widened by `action_margin` x range on
     each side. Stats missing from meta.stats are computed from the loaded arrays."""
-    from cqnas_lerobot.batch_layout import ACTION, OBS_STATE
-
     margin = data.action_margin if action_margin is None else action_margin
     stats: dict[str, dict[str, np.ndarray]] = {}
 

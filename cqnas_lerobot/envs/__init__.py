@@ -8,4 +8,11 @@ from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig  # noqa: E402
 from cqnas_lerobot.envs.metaworld_env import TASKS, MetaWorldEnv, resolve_task  # noqa: E402
 from cqnas_lerobot.envs.vector import make_vector_env  # noqa: E402
 
-__all__ = ["CQNASMetaWorldEnvConfig", "MetaWorldEnv", "TASKS", "make_vector_env", "resolve_task", "select_gl_backend"]
+__all__ = [
+    "CQNASMetaWorldEnvConfig",
+    "MetaWorldEnv",
+    "TASKS",
+    "make_vector_env",
+    "resolve_task",
+    "select_gl_backend",
+]

@@ -32,6 +32,10 @@ def project(probs: Tensor, returns: Tensor, discount: Tensor, support: Tensor) -
     probs, b = torch.broadcast_tensors(probs.float(), b)
     flat = probs.reshape(-1, atoms)
     out = torch.zeros_like(flat)
-    out.scatter_add_(1, lower.expand_as(probs).reshape(-1, atoms), flat * (upper.float() - b).reshape(-1, atoms))
-    out.scatter_add_(1, upper.expand_as(probs).reshape(-1, atoms), flat * (b - lower.float()).reshape(-1, atoms))
+    out.scatter_add_(
+        1, lower.expand_as(probs).reshape(-1, atoms), flat * (upper.float() - b).reshape(-1, atoms)
+    )
+    out.scatter_add_(
+        1, upper.expand_as(probs).reshape(-1, atoms), flat * (b - lower.float()).reshape(-1, atoms)
+    )
     return out.view(probs.shape)

@@ -111,14 +111,24 @@ class CQNASConfig(PreTrainedConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        positive = ("frame_stack", "action_sequence", "levels", "bins", "hidden_dim", "feature_dim", "image_size")
+        positive = (
+            "frame_stack",
+            "action_sequence",
+            "levels",
+            "bins",
+            "hidden_dim",
+            "feature_dim",
+            "image_size",
+        )
         for name in positive:
             if getattr(self, name) < 1:
                 raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}.")
         if self.bins < 2:
             raise ValueError(f"`bins` must be >= 2 to discretise actions, got {self.bins}.")
         if self.use_distributional and (self.atoms < 2 or self.v_max <= self.v_min):
-            raise ValueError(f"C51 needs `atoms` >= 2 and `v_max` > `v_min`, got {self.atoms}, [{self.v_min}, {self.v_max}].")
+            raise ValueError(
+                f"C51 needs `atoms` >= 2 and `v_max` > `v_min`, got {self.atoms}, [{self.v_min}, {self.v_max}]."
+            )
         if self.backup not in BACKUPS:
             raise ValueError(f"`backup` must be one of {BACKUPS}, got {self.backup!r}.")
         if self.backup == "n_step" and self.n_step < 1:
@@ -134,7 +144,9 @@ class CQNASConfig(PreTrainedConfig):
         if self.use_dominance_loss and not self.use_distributional:
             self.use_dominance_loss = False  # the dominance loss compares return distributions: C51 only
         if self.normalization_mapping.get("ACTION") is not NormalizationMode.MIN_MAX:
-            raise ValueError("CQN-AS discretises actions in [-1, 1]: keep normalization_mapping ACTION=MIN_MAX.")
+            raise ValueError(
+                "CQN-AS discretises actions in [-1, 1]: keep normalization_mapping ACTION=MIN_MAX."
+            )
 
     @property
     def horizon(self) -> int:
@@ -166,12 +178,20 @@ class CQNASConfig(PreTrainedConfig):
     def validate_features(self) -> None:
         action = self.action_feature
         if action is None or len(action.shape) != 1:
-            raise ValueError("CQN-AS needs output_features['action'] of shape (D,): add an `action` feature to the dataset.")
+            raise ValueError(
+                "CQN-AS needs output_features['action'] of shape (D,): add an `action` feature to the dataset."
+            )
         if self.robot_state_feature is None and not self.image_features:
-            raise ValueError("CQN-AS needs `observation.state` or `observation.images.<cam>` in input_features.")
+            raise ValueError(
+                "CQN-AS needs `observation.state` or `observation.images.<cam>` in input_features."
+            )
         for key, ft in self.image_features.items():
             if len(ft.shape) != 3 or ft.shape[0] != 3:
-                raise ValueError(f"Image feature `{key}` must be (3, H, W) channels-first, got {tuple(ft.shape)}.")
+                raise ValueError(
+                    f"Image feature `{key}` must be (3, H, W) channels-first, got {tuple(ft.shape)}."
+                )
         for key, ft in self.input_features.items():
             if ft.type in (FeatureType.STATE, FeatureType.ENV) and len(ft.shape) != 1:
-                raise ValueError(f"State feature `{key}` must be 1-D, got {tuple(ft.shape)}: flatten it in the dataset.")
+                raise ValueError(
+                    f"State feature `{key}` must be 1-D, got {tuple(ft.shape)}: flatten it in the dataset."
+                )

@@ -6,11 +6,11 @@ action scaled to [-1, 1]); acting keeps its own frame-stack history, since envir
 
 import copy
 from collections import deque
+from pathlib import Path
 
 import torch
-from torch import Tensor
-
 from lerobot.policies.pretrained import PreTrainedPolicy
+from torch import Tensor
 
 from cqnas_lerobot import batch_layout as bl
 from cqnas_lerobot.policy import c51, codec, losses
@@ -74,23 +74,37 @@ class CQNASPolicy(PreTrainedPolicy):
         action = batch[bl.ACTION].clamp(-1.0, 1.0)  # [N, K, D]
         idx = codec.encode(action, cfg.levels, cfg.bins).movedim(0, 1)  # [N, L, K, D]
         prev = codec.previous_level_actions(idx.movedim(1, 0), cfg.bins).movedim(0, 1)
-        valid = ~batch[bl.ACTION + bl.PAD_SUFFIX] if bl.ACTION + bl.PAD_SUFFIX in batch else torch.ones_like(action[..., 0], dtype=torch.bool)
+        valid = (
+            ~batch[bl.ACTION + bl.PAD_SUFFIX]
+            if bl.ACTION + bl.PAD_SUFFIX in batch
+            else torch.ones_like(action[..., 0], dtype=torch.bool)
+        )
         weight = valid[:, None, :, None].float()  # over [N, L, K, D]
         demo = self.demo_flags(batch).float()
 
         with self._autocast():
             img, state = self.observation_features(batch, slice(0, s), augment=self.training)
             with torch.no_grad():
-                next_img, next_state = self.observation_features(batch, slice(h, h + s), augment=self.training)
+                next_img, next_state = self.observation_features(
+                    batch, slice(h, h + s), augment=self.training
+                )
                 next_idx = self.greedy_bins(self.critic, self.critic.embed(next_img, next_state))
                 next_prev = codec.previous_level_actions(next_idx.movedim(1, 0), cfg.bins).movedim(0, 1)
-                t_logits = self.critic_target(self.critic_target.embed(next_img, next_state), next_prev, self.level_ids)
+                t_logits = self.critic_target(
+                    self.critic_target.embed(next_img, next_state), next_prev, self.level_ids
+                )
                 t_logits = gather_bins(t_logits, next_idx).float()  # [N, L, K, D, A]
             logits = self.critic(self.critic.embed(img, state), prev, self.level_ids).float()
 
         with torch.no_grad():
-            returns = losses.nstep_returns(batch[bl.REWARD].float().view(len(action), -1)[:, :h], batch.get(bl.REWARD + bl.PAD_SUFFIX), cfg.gamma)
-            discount = losses.bootstrap_discount(self.next_obs_is_pad(batch, s - 1 + h), cfg.gamma, h, returns)
+            returns = losses.nstep_returns(
+                batch[bl.REWARD].float().view(len(action), -1)[:, :h],
+                batch.get(bl.REWARD + bl.PAD_SUFFIX),
+                cfg.gamma,
+            )
+            discount = losses.bootstrap_discount(
+                self.next_obs_is_pad(batch, s - 1 + h), cfg.gamma, h, returns
+            )
             r, g = returns.view(-1, 1, 1, 1), discount.view(-1, 1, 1, 1)
             if cfg.use_distributional:
                 target = c51.project(torch.softmax(t_logits, -1), r, g, self.support)
@@ -119,7 +133,9 @@ class CQNASPolicy(PreTrainedPolicy):
             dominance = losses.masked_mean(dominance, demo)
             loss = loss + cfg.bc_lambda * dominance
             info["dominance_loss"] = dominance.item()
-        info.update(q_mean=chosen_q(chosen, self.support, cfg.use_distributional), return_mean=returns.mean().item())
+        info.update(
+            q_mean=chosen_q(chosen, self.support, cfg.use_distributional), return_mean=returns.mean().item()
+        )
         return loss, info
 
     # --------------------------------------------------------------------------------------------- acting
@@ -172,7 +188,9 @@ class CQNASPolicy(PreTrainedPolicy):
         return out
 
     # ----------------------------------------------------------------------------------------- components
-    def observation_features(self, batch, frames: slice, augment: bool) -> tuple[Tensor | None, Tensor | None]:
+    def observation_features(
+        self, batch, frames: slice, augment: bool
+    ) -> tuple[Tensor | None, Tensor | None]:
         """Encoded images [N, img_dim] and flattened state [N, S*D_s] of the frames `frames` of the window."""
         img = None
         if self.image_keys:
@@ -181,7 +199,9 @@ class CQNASPolicy(PreTrainedPolicy):
                 x = batch[key][:, frames]  # [N, S, 3, h, w]
                 x = x.reshape(x.shape[0], -1, *x.shape[-2:])
                 if x.shape[-1] != self.config.image_size or x.shape[-2] != self.config.image_size:
-                    x = torch.nn.functional.interpolate(x.float(), size=self.config.image_size, mode="bilinear", antialias=True)
+                    x = torch.nn.functional.interpolate(
+                        x.float(), size=self.config.image_size, mode="bilinear", antialias=True
+                    )
                 if augment and self.config.random_shift_pad > 0:
                     x = random_shift(x, self.config.random_shift_pad)
                 feats.append(self.encoders[key.replace(".", "_")](x))
@@ -244,18 +264,28 @@ def chosen_q(chosen: Tensor, support: Tensor, distributional: bool) -> float:
 def episode_success_flags(config: CQNASConfig, dataset_meta) -> Tensor:
     """[num_episodes] bool: episode counts as a demo when max(next.success) > 0 (else max(next.reward) > 0).
 
-    Empty when unknown (no metadata, per-episode stats missing or the switch off): then every sample of a
-    lerobot-train batch is treated as a demo.
+    Read from the per-episode stats in <root>/meta/episodes/*.parquet (LeRobotDatasetMetadata.episodes drops
+    the stats columns). Empty when unknown (no metadata, no such stats or the switch off): then every sample
+    of a lerobot-train batch is treated as a demo.
     """
-    episodes = getattr(dataset_meta, "episodes", None)
-    if not config.demo_from_episode_success or episodes is None:
+    root = getattr(dataset_meta, "root", None)
+    if not config.demo_from_episode_success or root is None:
         return torch.zeros(0, dtype=torch.bool)
+    import pyarrow.parquet as pq
+
+    files = sorted((Path(root) / "meta" / "episodes").glob("*/*.parquet"))
+    if not files:
+        return torch.zeros(0, dtype=torch.bool)
+    schema = pq.read_schema(files[0]).names
     for key in (config.demo_success_key, bl.SUCCESS, bl.REWARD):
         column = f"stats/{key}/max"
-        if column in episodes.column_names:
-            values = torch.tensor([float(torch.as_tensor(v).max()) for v in episodes[column]])
-            index = torch.tensor(episodes["episode_index"]).long()
-            flags = torch.zeros(int(index.max()) + 1, dtype=torch.bool)
-            flags[index] = values > 0
+        if column in schema:
+            index, values = [], []
+            for f in files:
+                table = pq.read_table(f, columns=["episode_index", column]).to_pydict()
+                index += table["episode_index"]
+                values += [float(max(v)) if isinstance(v, list) else float(v) for v in table[column]]
+            flags = torch.zeros(max(index) + 1, dtype=torch.bool)
+            flags[torch.tensor(index)] = torch.tensor(values) > 0
             return flags
     return torch.zeros(0, dtype=torch.bool)

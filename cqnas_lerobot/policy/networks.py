@@ -58,27 +58,6 @@ class ConvEncoder(nn.Module):
         return self.net(x.contiguous(memory_format=torch.channels_last)).flatten(1)
 
 
-def gru_sequence(gru: nn.GRU, x: Tensor) -> Tensor:
-    """Run a one-layer nn.GRU over x [N, K, H] from a zero state, with its own weights.
-
-    Same equations as nn.GRU; the input projection of all K steps is one matmul, and the state is kept in
-    float32 under bf16 autocast.
-    """
-    gi = F.linear(x, gru.weight_ih_l0, gru.bias_ih_l0).float()  # [N, K, 3H]
-    h = x.new_zeros(x.shape[0], gru.hidden_size, dtype=torch.float32)
-    outs = []
-    for k in range(x.shape[1]):
-        gh = F.linear(h, gru.weight_hh_l0, gru.bias_hh_l0).float()
-        i_r, i_z, i_n = gi[:, k].chunk(3, dim=-1)
-        h_r, h_z, h_n = gh.chunk(3, dim=-1)
-        r = torch.sigmoid(i_r + h_r)
-        z = torch.sigmoid(i_z + h_z)
-        n = torch.tanh(i_n + r * h_n)
-        h = torch.lerp(n, h, z)  # (1 - z) * n + z * h
-        outs.append(h)
-    return torch.stack(outs, dim=1)
-
-
 class CriticStream(nn.Module):
     """One stream (value or advantage): features -> per-(k, l) MLP -> GRU over k -> linear head."""
 
@@ -137,7 +116,7 @@ class CriticStream(nn.Module):
         x = hw[:, None, None] + self.fc_a(prev) + self.step_emb[:k] + self.level_emb[levels][:, None]
         x = F.silu(self.ln1(x))
         x = F.silu(self.ln2(self.fc2(x)))
-        x = gru_sequence(self.gru, x.reshape(n * nl, k, -1))
+        x, _ = self.gru(x.reshape(n * nl, k, -1))
         return self.head(x).view(n, nl, k, -1)
 
 

@@ -5,7 +5,6 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F
-
 from lerobot.configs.types import PipelineFeatureType, PolicyFeature
 from lerobot.processor import (
     AddBatchDimensionProcessorStep,
@@ -43,8 +42,14 @@ class ImageResizeProcessorStep(ObservationProcessorStep):
                 continue
             lead = x.shape[:-3]
             y = x.reshape(-1, *x.shape[-3:]).float()
-            y = F.interpolate(y, size=(self.size, self.size), mode="bilinear", antialias=True, align_corners=False)
-            y = y.round().clamp(0, 255).to(torch.uint8) if x.dtype == torch.uint8 else y.clamp(0.0, 1.0).to(x.dtype)
+            y = F.interpolate(
+                y, size=(self.size, self.size), mode="bilinear", antialias=True, align_corners=False
+            )
+            y = (
+                y.round().clamp(0, 255).to(torch.uint8)
+                if x.dtype == torch.uint8
+                else y.clamp(0.0, 1.0).to(x.dtype)
+            )
             out[key] = y.reshape(*lead, *y.shape[-3:])
         return out
 

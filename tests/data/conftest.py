@@ -16,5 +16,9 @@ def wrist_video_dataset(tmp_path_factory) -> Path:
 def reward_dataset(tmp_path_factory) -> Path:
     """Camera 'wrist' as PNG images, with next.reward/next.success, episodes 0 and 2 successful."""
     return write_dataset(
-        tmp_path_factory.mktemp("rew") / "ds", [7, 3, 8], rewards=True, success_episodes=(0, 2), use_videos=False
+        tmp_path_factory.mktemp("rew") / "ds",
+        [7, 3, 8],
+        rewards=True,
+        success_episodes=(0, 2),
+        use_videos=False,
     )

@@ -73,5 +73,3 @@ def write_dataset(
         ds.save_episode()
     ds.finalize()
     return root
-
-

@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+from dataset_factory import write_dataset
 
 from cqnas_lerobot.data import DatasetConfig, DatasetValidationError, load_dataset, policy_stats
-from dataset_factory import write_dataset
 
 
 def test_own_dataset_loads_from_yaml_without_code_change(wrist_video_dataset, tmp_path):
@@ -100,3 +100,13 @@ def test_cache_too_big(wrist_video_dataset):
 def test_missing_root(tmp_path):
     with pytest.raises(DatasetValidationError, match="no LeRobot v3 dataset found"):
         load_dataset(DatasetConfig(repo_id="test/none", root=str(tmp_path / "nothing")))
+
+
+def test_episode_subset_decodes_the_same_frames(wrist_video_dataset):
+    full = load_dataset(DatasetConfig(repo_id="test/ds", root=str(wrist_video_dataset)))
+    sub = load_dataset(DatasetConfig(repo_id="test/ds", root=str(wrist_video_dataset), episodes=[2, 0]))
+    assert sub.episode_index.tolist() == [0, 2] and sub.episode_lengths.tolist() == [6, 9]
+    cam = "observation.images.wrist"
+    np.testing.assert_array_equal(sub.images[cam][:6], full.images[cam][:6])
+    np.testing.assert_array_equal(sub.images[cam][6:], full.images[cam][8:17])
+    np.testing.assert_array_equal(sub.states, np.concatenate([full.states[:6], full.states[8:17]]))

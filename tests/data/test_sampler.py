@@ -56,15 +56,21 @@ def test_windows_match_brute_force(S, K, H):
     buf = EpisodeBuffer(S, K, H, action_dim=3, state_dim=5, image_shapes={CAM: (3, 6, 5)}, capacity=4)
     for ep in eps:  # capacity 4 forces several reallocations
         buf.append_episode(
-            ep["actions"], ep["rewards"], states=ep["states"], images={CAM: ep["images"]},
-            demo=ep["demo"], episode_index=ep["index"],
+            ep["actions"],
+            ep["rewards"],
+            states=ep["states"],
+            images={CAM: ep["images"]},
+            demo=ep["demo"],
+            episode_index=ep["index"],
         )
     lengths = [len(e["actions"]) for e in eps]
     starts = np.cumsum([0, *lengths[:-1]])
     t = rng.integers(0, buf.num_frames, 64)
     batch = buf.gather(t)
     T = S + H
-    assert batch["observation.state"].shape == (64, T, 5) and batch["observation.state"].dtype == torch.float32
+    assert (
+        batch["observation.state"].shape == (64, T, 5) and batch["observation.state"].dtype == torch.float32
+    )
     assert batch[CAM].shape == (64, T, 3, 6, 5) and batch[CAM].dtype == torch.uint8
     assert batch["action"].shape == (64, K, 3) and batch["next.reward"].shape == (64, H)
     assert batch["demo"].dtype == torch.bool and batch["episode_index"].dtype == torch.int64
@@ -80,7 +86,9 @@ def test_demo_sampling_and_relabel():
     eps = random_episodes(rng, 6)
     buf = EpisodeBuffer(2, 3, 3, action_dim=3, state_dim=5, image_shapes={CAM: (3, 6, 5)})
     ids = [
-        buf.append_episode(e["actions"], e["rewards"], states=e["states"], images={CAM: e["images"]}, demo=e["demo"])
+        buf.append_episode(
+            e["actions"], e["rewards"], states=e["states"], images={CAM: e["images"]}, demo=e["demo"]
+        )
         for e in eps
     ]
     demo_eps = {i for i, e in zip(ids, eps, strict=True) if e["demo"]}
@@ -99,11 +107,22 @@ def test_state_only_buffer_and_errors():
     with pytest.raises(RuntimeError, match="no demo"):
         buf.sample(4, np.random.default_rng(0), demo_only=True)
     with pytest.raises(ValueError, match="images"):
-        buf.append_episode(np.zeros((3, 2)), np.zeros(3), states=np.zeros((3, 1)), images={CAM: np.zeros((3, 3, 2, 2), np.uint8)})
+        buf.append_episode(
+            np.zeros((3, 2)),
+            np.zeros(3),
+            states=np.zeros((3, 1)),
+            images={CAM: np.zeros((3, 3, 2, 2), np.uint8)},
+        )
     batch = buf.gather(np.array([0, 2]))
     assert set(batch) == {
-        "observation.state", "observation.state_is_pad", "action", "action_is_pad",
-        "next.reward", "next.reward_is_pad", "demo", "episode_index",
+        "observation.state",
+        "observation.state_is_pad",
+        "action",
+        "action_is_pad",
+        "next.reward",
+        "next.reward_is_pad",
+        "demo",
+        "episode_index",
     }
     np.testing.assert_array_equal(batch["observation.state"][:, :, 0].numpy(), [[0, 0, 1], [1, 2, 2]])
     np.testing.assert_array_equal(batch["observation.state_is_pad"].numpy(), [[1, 0, 0], [0, 0, 1]])

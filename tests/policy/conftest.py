@@ -18,7 +18,9 @@ def make_config(state_dim=4, action_dim=3, image=True, image_size=16, **kw) -> C
     inputs = {bl.OBS_STATE: PolicyFeature(type=FeatureType.STATE, shape=(state_dim,))}
     if image:
         inputs[CAM] = PolicyFeature(type=FeatureType.VISUAL, shape=(3, image_size, image_size))
-    defaults = dict(frame_stack=2, action_sequence=3, levels=2, bins=3, atoms=11, hidden_dim=32, feature_dim=16)
+    defaults = dict(
+        frame_stack=2, action_sequence=3, levels=2, bins=3, atoms=11, hidden_dim=32, feature_dim=16
+    )
     defaults.update(kw)
     return CQNASConfig(
         device="cpu",

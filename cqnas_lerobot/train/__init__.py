@@ -1,0 +1,1 @@
+"""cqnas-train: offline pretraining on demonstrations, online fine-tuning in MuJoCo, LeRobot export."""

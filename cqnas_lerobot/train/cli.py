@@ -1,0 +1,334 @@
+"""cqnas-train: pretrain CQN-AS on demonstrations, fine-tune it online in Meta-World, export it for LeRobot.
+
+    cqnas-train --config_path=policies/drawer_open_state.json --dataset.root=outputs/datasets/drawer_open_noisy
+
+Data path: LeRobot dataset -> EpisodeBuffer (+ online EpisodeBuffer) -> ReplayMixer (256 all + 256 demo)
+-> preprocessor (normalise) -> CQNASPolicy.forward -> AdamW -> policy.update() (target critic).
+Acting: env obs -> preprocess_observation -> preprocessor -> select_action (temporal ensemble, noise)
+-> postprocessor (un-scale) -> env.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+
+import draccus
+import numpy as np
+import torch
+from lerobot.configs import FeatureType, PolicyFeature, parser
+from lerobot.policies.factory import make_pre_post_processors
+from lerobot.utils.random_utils import set_seed
+from tqdm import tqdm
+
+from cqnas_lerobot.batch_layout import ACTION, DEMO, OBS_STATE
+from cqnas_lerobot.data.loader import OfflineData, load_dataset, policy_stats
+from cqnas_lerobot.envs.vector import make_vector_env
+from cqnas_lerobot.policy import CQNASPolicy
+from cqnas_lerobot.train import checkpoint as ckpt
+from cqnas_lerobot.train.config import TRAIN_CONFIG_NAME, CQNASTrainConfig
+from cqnas_lerobot.train.evaluate import evaluate
+from cqnas_lerobot.train.export import export_policy, push_policy
+from cqnas_lerobot.train.replay import ReplayMixer, buffer_arrays, buffer_from_arrays, empty_like
+from cqnas_lerobot.train.rollout import Actor, EpisodeRecord, rollout_step
+from cqnas_lerobot.train.run_log import RunLog
+
+log = logging.getLogger("cqnas-train")
+
+
+def dataset_features(data: OfflineData) -> tuple[dict, dict]:
+    """Policy input/output features of the loaded dataset, as lerobot-train derives them."""
+    inputs = {}
+    if data.states is not None:
+        inputs[OBS_STATE] = PolicyFeature(type=FeatureType.STATE, shape=tuple(data.states.shape[1:]))
+    for key, frames in data.images.items():
+        inputs[key] = PolicyFeature(type=FeatureType.VISUAL, shape=tuple(frames.shape[1:]))
+    return inputs, {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=tuple(data.actions.shape[1:]))}
+
+
+def check_env_matches_dataset(env_cfg, inputs: dict) -> None:
+    env_keys = {v for k, v in env_cfg.features_map.items() if k != ACTION}
+    if env_keys != set(inputs):
+        raise ValueError(
+            f"the env gives {sorted(env_keys)} but the policy reads {sorted(inputs)}: set --env.obs_type / "
+            f"--env.cameras / --env.state_type / --env.pixels_as_dict to match the dataset "
+            f"(or --dataset.camera_keys / --dataset.state_key to match the env)"
+        )
+
+
+class Trainer:
+    """Holds the run's state; `update()` is one gradient step, `run()` the whole offline-to-online run."""
+
+    def __init__(self, cfg: CQNASTrainConfig):
+        self.cfg = cfg
+        self.run_dir = Path(cfg.output_dir)
+        self.data = load_dataset(cfg.dataset)
+        pcfg = cfg.policy
+        if not pcfg.input_features:
+            pcfg.input_features, pcfg.output_features = dataset_features(self.data)
+        check_env_matches_dataset(cfg.env, pcfg.input_features)
+        self.device = torch.device(pcfg.device or "cpu")
+        # The policy's processor owns normalisation (and the action margin), as under lerobot-train.
+        stats = policy_stats(self.data, action_margin=0.0)
+        if pcfg.pretrained_path:
+            self.policy = CQNASPolicy.from_pretrained(pcfg.pretrained_path, config=pcfg)
+            self.pre, self.post = make_pre_post_processors(pcfg, pretrained_path=str(pcfg.pretrained_path))
+        else:
+            self.policy = CQNASPolicy(pcfg, dataset_stats=stats)
+            self.pre, self.post = make_pre_post_processors(pcfg, dataset_stats=stats)
+        self.policy.to(self.device).train()
+        self.actor = Actor(self.policy, self.pre, self.post)
+        self.optimizer = pcfg.get_optimizer_preset().build(self.policy.get_optim_params())
+        self.grad_clip = pcfg.get_optimizer_preset().grad_clip_norm
+
+        offline = self.data.to_buffer(pcfg.frame_stack, pcfg.action_sequence, pcfg.horizon)
+        self.replay = ReplayMixer(offline, empty_like(offline))
+        self.rng = np.random.default_rng(cfg.seed)
+        self.state = {"update": 0, "env_step": 0, "online_episodes": 0, "online_successes": 0, "evals": []}
+        self.envs = None
+
+    # ------------------------------------------------------------------------------------------ one step
+    def update(self) -> dict:
+        raw = self.replay.sample(self.cfg.batch_size, self.rng)
+        batch = self.pre(raw)
+        batch[DEMO] = raw[DEMO].to(self.device)  # LeRobot's converters keep only known keys
+        loss, info = self.policy.forward(batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.grad_clip:
+            torch.nn.utils.clip_grad_norm_(self.policy.get_optim_params(), self.grad_clip)
+        self.optimizer.step()
+        self.policy.update()  # Polyak target critic
+        self.state["update"] += 1
+        return {"loss": loss.item(), **info}
+
+    # ---------------------------------------------------------------------------------- eval & checkpoint
+    def evaluate(self, phase: str, final: bool = False) -> dict:
+        cfg = self.cfg
+        if getattr(self, "eval_envs", None) is None:
+            self.eval_envs = make_vector_env(cfg.eval_n_envs, cfg.async_envs, **cfg.env.gym_kwargs)
+        self.policy.eval()
+        video = self.run_dir / "videos" / f"{phase}_final.mp4" if final and cfg.video_episodes else None
+        result = evaluate(
+            self.actor, self.eval_envs, cfg.eval_episodes, cfg.eval_seed, video, cfg.video_episodes, fps=30
+        )
+        self.policy.train()
+        self.policy.reset()
+        row = {"phase": phase, "update": self.state["update"], "env_step": self.state["env_step"], **result}
+        self.state["evals"].append(row)
+        self.log.evals(self.state["evals"], self.state["update"])
+        return row
+
+    def save(self) -> Path:
+        s = self.state
+        tag = f"{s['update']:07d}_{s['env_step']:07d}"
+        train_state = {
+            "state": s,
+            "optimizer": self.optimizer.state_dict(),
+            "rng": ckpt.rng_state(self.rng),
+        }
+        return ckpt.save_checkpoint(
+            self.run_dir,
+            tag,
+            self.policy,
+            self.pre,
+            self.post,
+            train_state,
+            buffer_arrays(self.replay.online),
+        )
+
+    def restore(self, checkpoint: Path) -> None:
+        from safetensors.torch import load_file
+
+        weights = load_file(checkpoint / ckpt.PRETRAINED_DIR / "model.safetensors")
+        missing, unexpected = self.policy.load_state_dict(weights, strict=False)
+        if missing or unexpected:
+            raise RuntimeError(
+                f"checkpoint {checkpoint} does not fit: missing {missing}, unexpected {unexpected}"
+            )
+        train_state, arrays = ckpt.load_training_state(checkpoint)
+        self.optimizer.load_state_dict(train_state["optimizer"])
+        ckpt.restore_rng_state(train_state["rng"], self.rng)
+        self.state = train_state["state"]
+        self.replay.online = buffer_from_arrays(self.replay.offline, arrays)
+        self.replay.buffers = (self.replay.offline, self.replay.online)
+
+    # ----------------------------------------------------------------------------------------- the run
+    def run(self) -> dict:
+        cfg, s = self.cfg, self.state
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        with open(self.run_dir / TRAIN_CONFIG_NAME, "w") as f, draccus.config_type("json"):
+            draccus.dump(cfg, f, indent=2)
+        self.log = RunLog(self.run_dir, draccus.encode(cfg), cfg.tensorboard, cfg.wandb, cfg.wandb_project)
+        if cfg.resume and (last := ckpt.latest_checkpoint(self.run_dir)) is not None:
+            self.restore(last)
+            log.info("resumed from %s at update %d, env step %d", last, s["update"], s["env_step"])
+            s = self.state
+        self.offline_phase()
+        self.online_phase()
+        return self.finish()
+
+    def _maybe(self, counter: int, phase: str) -> None:
+        cfg = self.cfg
+        if cfg.eval_freq and counter % cfg.eval_freq == 0:
+            self.evaluate(phase)
+        if cfg.save_freq and counter % cfg.save_freq == 0:
+            self.save()
+
+    def _phase_done(self, phase: str) -> bool:
+        return any(e["phase"] == phase and e.get("final") for e in self.state["evals"])
+
+    def offline_phase(self) -> None:
+        cfg, s = self.cfg, self.state
+        if not self._phase_done("offline"):
+            bar = tqdm(total=cfg.offline_steps, initial=s["update"], desc="offline", dynamic_ncols=True)
+            t0, n0 = time.perf_counter(), s["update"]
+            while s["update"] < cfg.offline_steps:
+                info = self.update()
+                bar.update(1)
+                if s["update"] % cfg.log_freq == 0:
+                    ups = (s["update"] - n0) / (time.perf_counter() - t0)
+                    self.log.metrics(
+                        {"phase": "offline", "update": s["update"], "updates_per_s": ups, **info}, s["update"]
+                    )
+                    bar.set_postfix(loss=f"{info['loss']:.3f}", ups=f"{ups:.1f}")
+                self._maybe(s["update"], "offline")
+            bar.close()
+            row = self.evaluate("offline", final=True)
+            row["final"] = True
+            self.log.evals(s["evals"], s["update"])
+            self.save()
+            log.info("offline phase: success %.2f over %d episodes", row["success_rate"], row["episodes"])
+
+    def online_phase(self) -> None:
+        cfg, s = self.cfg, self.state
+        if cfg.online_steps == 0 or self._phase_done("online"):
+            return
+        n = cfg.n_envs
+        self.envs = make_vector_env(n, cfg.async_envs, **cfg.env.gym_kwargs)
+        # A resumed run restarts its envs (an unfinished episode is not in the checkpoint) on fresh seeds.
+        obs, _ = self.envs.reset(seed=cfg.seed + 7919 * (s["online_episodes"] + 1))
+        self.actor.reset()
+        records = [EpisodeRecord() for _ in range(n)]
+        bar = tqdm(total=cfg.online_steps, initial=s["env_step"], desc="online", dynamic_ncols=True)
+        t0, e0, due = time.perf_counter(), s["env_step"], 0.0
+        last_success = next((e["success_rate"] for e in reversed(s["evals"])), float("nan"))
+        while s["env_step"] < cfg.online_steps:
+            if s["env_step"] < cfg.warmup_steps:
+                actions = self.rng.uniform(-1, 1, (n, 4)).astype(np.float32)
+            else:
+                actions = self.actor(obs, explore=True)
+            actions = np.clip(actions, -1.0, 1.0)  # store what the env executes
+            obs, finished, done = rollout_step(self.envs, obs, actions, records)
+            for _, record, success in finished:
+                self.store_episode(record, success)
+            if done.any():
+                self.actor.reset(done)
+            s["env_step"] += n
+            bar.update(n)
+            due += n * cfg.utd_ratio
+            info = None
+            while due >= 1.0:
+                info = self.update()
+                due -= 1.0
+            if info is not None and s["update"] % cfg.log_freq == 0:
+                sps = (s["env_step"] - e0) / (time.perf_counter() - t0)
+                self.log.metrics({"phase": "online", "update": s["update"], "env_step": s["env_step"],
+                                  "env_steps_per_s": sps, "online_episodes": s["online_episodes"],
+                                  "online_successes": s["online_successes"], **info}, s["update"])  # fmt: skip
+                bar.set_postfix(
+                    sps=f"{sps:.1f}", eval_success=f"{last_success:.2f}", episodes=s["online_episodes"]
+                )
+            for step in range(s["env_step"] - n + 1, s["env_step"] + 1):
+                if cfg.eval_freq and step % cfg.eval_freq == 0:
+                    last_success = self.evaluate("online")["success_rate"]
+                if cfg.save_freq and step % cfg.save_freq == 0:
+                    self.save()
+        bar.close()
+        row = self.evaluate("online", final=True)
+        row["final"] = True
+        self.log.evals(s["evals"], s["update"])
+        self.save()
+        log.info("online phase: success %.2f over %d episodes", row["success_rate"], row["episodes"])
+
+    def store_episode(self, record: EpisodeRecord, success: bool) -> None:
+        """A finished online episode joins the replay; on success it is relabelled as a demo."""
+        frames = {k: np.stack(v) for k, v in record.frames.items()}
+        images = {k: v for k, v in frames.items() if k != OBS_STATE}
+        s = self.state
+        self.replay.online.append_episode(
+            actions=np.stack(record.actions),
+            rewards=np.asarray(record.rewards, np.float32),
+            states=frames.get(OBS_STATE),
+            images=images,
+            demo=success,
+            dones=np.eye(len(record), dtype=bool)[-1] & success,
+            episode_index=100_000_000 + s["online_episodes"],
+        )
+        s["online_episodes"] += 1
+        s["online_successes"] += int(success)
+
+    def finish(self) -> dict:
+        cfg, s = self.cfg, self.state
+        final = {e["phase"]: e for e in s["evals"] if e.get("final")}
+        summary = {
+            "task": cfg.env.task,
+            "dataset": cfg.dataset.root or cfg.dataset.repo_id,
+            "episodes": int(len(self.data.episode_lengths)),
+            "demos": int(self.data.episode_success.sum()),
+            "offline_steps": cfg.offline_steps,
+            "online_steps": s["env_step"],
+            "updates": s["update"],
+            "online_episodes": s["online_episodes"],
+            "online_successes": s["online_successes"],
+            "K": cfg.policy.action_sequence,
+            "L": cfg.policy.levels,
+            "B": cfg.policy.bins,
+            "offline_success": final.get("offline", {}).get("success_rate"),
+            "final_success": (final.get("online") or final.get("offline", {})).get("success_rate"),
+            "eval_episodes": cfg.eval_episodes,
+            "eval_seed": cfg.eval_seed,
+        }
+        self.policy.eval()
+        export = export_policy(self.run_dir / "policy", self.policy, self.pre, self.post, cfg, summary)
+        summary["policy_dir"] = str(export)
+        summary["learning_curve"] = str(self.run_dir / "learning_curve.png")
+        videos = sorted((self.run_dir / "videos").glob("*.mp4")) if (self.run_dir / "videos").exists() else []
+        summary["videos"] = [str(v) for v in videos]
+        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        for envs in (self.envs, getattr(self, "eval_envs", None)):
+            if envs is not None:
+                envs.close()
+        self.log.close()
+        if cfg.policy.push_to_hub:
+            summary["hub_url"] = push_policy(export, cfg.policy.repo_id, cfg.policy.private)
+        return summary
+
+
+def train(cfg: CQNASTrainConfig) -> dict:
+    """The whole run for a config (the CLI, tests and experiments all come through here)."""
+    cfg.validate()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    if cfg.num_threads:
+        torch.set_num_threads(cfg.num_threads)
+    set_seed(cfg.seed)
+    summary = Trainer(cfg).run()
+    print(json.dumps(summary, indent=2))
+    return summary
+
+
+def _cli(cfg: CQNASTrainConfig) -> dict:
+    return train(cfg)
+
+
+_cli.__annotations__ = {"cfg": CQNASTrainConfig}  # parser.wrap reads the real class, not the string
+
+
+def main() -> None:
+    parser.wrap()(_cli)()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,107 @@
+"""The cqnas-train config: every knob of the offline-to-online run in one draccus dataclass.
+
+cqnas-train --config_path=policies/drawer_open_state.json --dataset.root=... --online_steps=5000
+cqnas-train --policy.path=<hub id or folder> ...      # start from an existing policy
+cqnas-train --config_path=<run>/train_config.json --resume=true
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lerobot.configs import parser
+from lerobot.configs.policies import PreTrainedConfig
+
+from cqnas_lerobot.data.dataset_config import DatasetConfig
+from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
+
+TRAIN_CONFIG_NAME = "train_config.json"
+
+
+@dataclass
+class CQNASTrainConfig:
+    """Args:
+    dataset: the demonstrations (a LeRobot v3 dataset: repo id and/or local root, key mapping).
+    env: the Meta-World task used online and for evaluation; its keys must match the dataset's.
+    policy: `--policy.type=cqnas` (+ dotted overrides) or `--policy.path=<folder or hub id>`.
+    output_dir: run folder (checkpoints/, policy/, logs, plots); must not exist unless resuming.
+    resume: continue the run in `output_dir` from its last checkpoint.
+    seed: seeds torch, numpy and the online envs; evaluation uses seeds from `eval_seed` on (held out).
+    offline_steps: gradient updates on the demonstrations only (BC + Q pretraining).
+    online_steps: environment steps of online fine-tuning (summed over the parallel envs).
+    batch_size: samples from ALL data per update; as many again come from the demo/success buffer
+        (the paper's 256 + 256).
+    utd_ratio: gradient updates per environment step online (the paper: 1).
+    n_envs / async_envs: parallel online envs (gymnasium AsyncVectorEnv when async and n_envs > 1).
+    warmup_steps: uniformly random online actions before the policy acts (0: the paper with demos).
+    eval_freq: evaluate every this many updates offline / env steps online (0: only at phase ends).
+    eval_episodes: episodes per evaluation; eval_n_envs: envs stepping them in parallel.
+    video_episodes: evaluation episodes written to an mp4 at each phase end (0: none).
+    save_freq: checkpoint every this many updates offline / env steps online (0: only at phase ends).
+    log_freq: log losses every this many updates.
+    tensorboard: also write tensorboard event files (needs the tensorboard package).
+    wandb / wandb_project: also log to Weights & Biases in offline mode (needs wandb).
+    num_threads: torch CPU threads (0: torch's default).
+    """
+
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    env: CQNASMetaWorldEnvConfig = field(default_factory=CQNASMetaWorldEnvConfig)
+    policy: PreTrainedConfig | None = None
+    output_dir: Path | None = None
+    job_name: str = "cqnas"
+    resume: bool = False
+    seed: int = 1000
+    offline_steps: int = 2000
+    online_steps: int = 2000
+    batch_size: int = 256
+    utd_ratio: float = 1.0
+    n_envs: int = 1
+    async_envs: bool = False
+    warmup_steps: int = 0
+    eval_freq: int = 0
+    eval_episodes: int = 10
+    eval_n_envs: int = 1
+    eval_seed: int = 100_000
+    video_episodes: int = 2
+    save_freq: int = 0
+    log_freq: int = 50
+    tensorboard: bool = False
+    wandb: bool = False
+    wandb_project: str = "cqnas_lerobot"
+    num_threads: int = 0
+
+    def __post_init__(self):
+        policy_path = parser.get_path_arg("policy")
+        if policy_path:
+            overrides = parser.get_cli_overrides("policy") or []
+            self.policy = PreTrainedConfig.from_pretrained(policy_path, cli_overrides=overrides)
+            self.policy.pretrained_path = Path(policy_path)
+
+    def validate(self) -> None:
+        if self.policy is None:
+            raise ValueError("no policy: pass --policy.type=cqnas or --policy.path=<folder or hub id>")
+        if self.policy.type != "cqnas":
+            raise ValueError(f"--policy.type={self.policy.type}: cqnas-train trains only --policy.type=cqnas")
+        for name in ("offline_steps", "online_steps", "warmup_steps", "eval_freq", "save_freq"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"--{name}={getattr(self, name)} must be >= 0")
+        if self.batch_size < 1 or self.n_envs < 1 or self.eval_episodes < 1 or self.utd_ratio <= 0:
+            raise ValueError("--batch_size, --n_envs and --eval_episodes must be >= 1 and --utd_ratio > 0")
+        if self.policy.push_to_hub and not self.policy.repo_id:
+            raise ValueError(
+                "--policy.push_to_hub=true needs --policy.repo_id=<user/name> (or push_to_hub=false)"
+            )
+        if self.output_dir is None:
+            stamp = dt.datetime.now().strftime("%Y-%m-%d/%H-%M-%S")
+            self.output_dir = Path("outputs/train") / f"{stamp}_{self.job_name}"
+        self.output_dir = Path(self.output_dir)
+        if not self.resume and self.output_dir.exists() and any(self.output_dir.iterdir()):
+            raise FileExistsError(
+                f"--output_dir={self.output_dir} already exists: pick a new one, or pass --resume=true"
+            )
+
+    @classmethod
+    def __get_path_fields__(cls) -> list[str]:
+        return ["policy"]

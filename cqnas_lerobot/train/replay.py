@@ -1,0 +1,86 @@
+"""Replay for the online phase: the demonstrations and the online episodes, sampled as the paper does.
+
+Each update draws `batch_size` samples from ALL data (demos, failed demos, online episodes, in proportion
+to their frames) and `batch_size` more from the demo/success pool (successful demos and online episodes
+relabelled as demos on success). Both buffers store every frame once (uint8 images) and hand out
+batch_layout windows (cqnas_lerobot.data.sampler.EpisodeBuffer).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from cqnas_lerobot.data.sampler import EpisodeBuffer
+
+
+class ReplayMixer:
+    def __init__(self, offline: EpisodeBuffer, online: EpisodeBuffer):
+        self.offline, self.online = offline, online
+        self.buffers = (offline, online)
+
+    def _sample_pooled(self, batch_size: int, rng: np.random.Generator, demo_only: bool) -> dict:
+        sizes = np.array([len(b.demo_frames) if demo_only else b.num_frames for b in self.buffers], float)
+        if sizes.sum() == 0:
+            raise RuntimeError("no demo (successful) episode anywhere: the demo half of the batch is empty")
+        counts = rng.multinomial(batch_size, sizes / sizes.sum())
+        parts = [b.sample(int(n), rng, demo_only=demo_only) for b, n in zip(self.buffers, counts) if n > 0]
+        return parts[0] if len(parts) == 1 else {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+        """2 x batch_size items: the first half from all data, the second from the demo/success pool."""
+        everything = self._sample_pooled(batch_size, rng, demo_only=False)
+        demos = self._sample_pooled(batch_size, rng, demo_only=True)
+        return {k: torch.cat([everything[k], demos[k]]) for k in everything}
+
+
+def empty_like(buffer: EpisodeBuffer, capacity: int = 4096) -> EpisodeBuffer:
+    """An empty buffer with the same window layout, keys and shapes (for the online episodes)."""
+    return EpisodeBuffer(
+        buffer.frame_stack,
+        buffer.action_sequence,
+        buffer.horizon,
+        action_dim=buffer._actions.shape[1],
+        state_dim=None if buffer._states is None else buffer._states.shape[1],
+        image_shapes={k: v.shape[1:] for k, v in buffer._images.items()},
+        state_key=buffer.state_key,
+        capacity=capacity,
+    )
+
+
+def buffer_arrays(buffer: EpisodeBuffer) -> dict[str, np.ndarray]:
+    """Everything needed to rebuild the buffer (for checkpoints), as plain arrays."""
+    n = buffer.num_frames
+    arrays = {
+        "actions": buffer._actions[:n],
+        "rewards": buffer._rewards[:n],
+        "dones": buffer._dones[:n],
+        "episode_lengths": np.asarray(buffer._ep_length, np.int64),
+        "demo": np.asarray(buffer._ep_demo, bool),
+        "episode_index": np.asarray(buffer._ep_index, np.int64),
+    }
+    if buffer._states is not None:
+        arrays["states"] = buffer._states[:n]
+    for key, frames in buffer._images.items():
+        arrays[f"image:{key}"] = frames[:n]
+    return arrays
+
+
+def buffer_from_arrays(template: EpisodeBuffer, arrays: dict[str, np.ndarray]) -> EpisodeBuffer:
+    if len(arrays["episode_lengths"]) == 0:
+        return empty_like(template)
+    images = {k.removeprefix("image:"): v for k, v in arrays.items() if k.startswith("image:")}
+    return EpisodeBuffer.from_arrays(
+        template.frame_stack,
+        template.action_sequence,
+        template.horizon,
+        actions=arrays["actions"],
+        rewards=arrays["rewards"],
+        dones=arrays["dones"],
+        episode_lengths=arrays["episode_lengths"],
+        demo=arrays["demo"],
+        episode_index=arrays["episode_index"],
+        states=arrays.get("states"),
+        images=images,
+        state_key=template.state_key,
+    )

@@ -1,0 +1,100 @@
+"""What a run writes as it goes: metrics.jsonl (losses, steps/s), eval.jsonl, learning_curve.png, and
+optionally tensorboard / wandb (offline mode)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def write_jsonl_atomic(path: Path, rows: list[dict]) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    os.replace(tmp, path)
+
+
+def read_jsonl(path: Path) -> list[dict]:
+    path = Path(path)
+    return (
+        [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
+    )
+
+
+class RunLog:
+    def __init__(self, run_dir: Path, config_dict: dict, tensorboard: bool, wandb: bool, wandb_project: str):
+        self.dir = Path(run_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.metrics_path = self.dir / "metrics.jsonl"
+        self.eval_path = self.dir / "eval.jsonl"
+        self._tb = self._wandb = None
+        if tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tb = SummaryWriter(self.dir / "tensorboard")
+        if wandb:
+            import wandb as wandb_lib
+
+            self._wandb = wandb_lib.init(
+                project=wandb_project, dir=str(self.dir), mode="offline", config=config_dict, resume="allow"
+            )
+
+    def metrics(self, row: dict, step: int) -> None:
+        with self.metrics_path.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+        self._external(row, step)
+
+    def evals(self, history: list[dict], step: int) -> None:
+        write_jsonl_atomic(self.eval_path, history)
+        last = history[-1]
+        self._external({f"eval/{k}": v for k, v in last.items() if isinstance(v, int | float)}, step)
+        plot_learning_curve(history, self.dir / "learning_curve.png")
+
+    def _external(self, row: dict, step: int) -> None:
+        scalars = {k: v for k, v in row.items() if isinstance(v, int | float) and not isinstance(v, bool)}
+        if self._tb is not None:
+            for k, v in scalars.items():
+                self._tb.add_scalar(k, v, step)
+        if self._wandb is not None:
+            self._wandb.log(scalars, step=step)
+
+    def close(self) -> None:
+        if self._tb is not None:
+            self._tb.close()
+        if self._wandb is not None:
+            self._wandb.finish()
+
+
+def plot_learning_curve(history: list[dict], path: Path) -> None:
+    """Success rate against training progress: offline updates, then online environment steps."""
+    offline = [h for h in history if h["phase"] == "offline"]
+    online = [h for h in history if h["phase"] == "online"]
+    n_off = max([h["update"] for h in offline], default=0)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    if offline:
+        ax.plot(
+            [h["update"] for h in offline],
+            [h["success_rate"] for h in offline],
+            "o-",
+            label="offline (updates)",
+        )
+    if online:
+        xs = [n_off + h["env_step"] for h in online]
+        ax.plot(xs, [h["success_rate"] for h in online], "o-", label="online (env steps)")
+    ax.axvline(n_off, color="grey", ls="--", lw=1)
+    ax.set_xlabel("offline updates, then online environment steps")
+    ax.set_ylabel("evaluation success rate")
+    ax.set_ylim(-0.05, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    ax.set_title("cqnas-train learning curve")
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, path)

@@ -1,0 +1,134 @@
+"""Codec, C51, losses and temporal ensemble against brute-force references on random inputs."""
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from cqnas_lerobot.policy import c51, codec, losses
+from cqnas_lerobot.policy.networks import random_shift
+from cqnas_lerobot.policy.temporal_ensemble import TemporalEnsembler
+
+
+def _encode_loop(a: float, levels: int, bins: int) -> tuple[list[int], list[float], float]:
+    low, high, idx, prev = -1.0, 1.0, [], []
+    for _ in range(levels):
+        prev.append((low + high) / 2 if idx else 0.0)
+        w = (high - low) / bins
+        i = min(max(int(math.floor((a - low) / w)), 0), bins - 1)
+        idx.append(i)
+        low, high = low + i * w, low + (i + 1) * w
+    return idx, prev, (low + high) / 2
+
+
+def test_codec_matches_loop_and_resolution():
+    for levels, bins in [(3, 5), (2, 3), (1, 7)]:
+        a = torch.rand(200) * 2 - 1
+        a[:3] = torch.tensor([-1.0, 1.0, 0.0])
+        idx = codec.encode(a, levels, bins)
+        prev = codec.previous_level_actions(idx, bins)
+        dec = codec.decode(idx, bins)
+        for j in range(len(a)):
+            ref_idx, ref_prev, ref_dec = _encode_loop(a[j].item(), levels, bins)
+            assert idx[:, j].tolist() == ref_idx
+            assert torch.allclose(prev[:, j], torch.tensor(ref_prev), atol=1e-6)
+            assert abs(dec[j].item() - ref_dec) < 1e-6
+        assert (dec - a).abs().max() <= 1.0 / bins**levels + 1e-6  # half of the resolution 2 / B^L
+        assert torch.equal(codec.encode(dec, levels, bins), idx)  # round trip of the decoded midpoint
+
+
+def test_level_midpoint_matches_previous_level_actions():
+    idx = codec.encode(torch.rand(4, 6) * 2 - 1, 3, 5)
+    prev = codec.previous_level_actions(idx, 5)
+    mid = torch.zeros(4, 6)
+    for level in range(2):
+        mid = codec.level_midpoint(mid, idx[level], level, 5)
+        assert torch.allclose(mid, prev[level + 1], atol=1e-6)
+
+
+def _project_loop(p, r, g, support):
+    v_min, v_max, n = support[0].item(), support[-1].item(), len(support)
+    dz = (v_max - v_min) / (n - 1)
+    out = torch.zeros(n, dtype=torch.float64)
+    for i in range(n):
+        b = (min(max(r + g * support[i].item(), v_min), v_max) - v_min) / dz
+        for j in range(n):  # triangular kernel: all mass on j when b == j
+            out[j] += p[i].item() * max(0.0, 1.0 - abs(b - j))
+    return out
+
+
+def test_c51_projection_matches_loop_including_coinciding_atoms():
+    support = c51.make_support(-2.0, 2.0, 11)
+    probs = torch.softmax(torch.randn(6, 11), -1)
+    returns = torch.tensor([0.13, -0.5, 0.4, 5.0, -5.0, 0.0])  # 0.4 with gamma 1 lands on atoms exactly
+    discount = torch.tensor([0.99, 0.9, 1.0, 0.99, 0.5, 0.0])
+    out = c51.project(probs, returns, discount, support)
+    for j in range(6):
+        ref = _project_loop(probs[j], returns[j].item(), discount[j].item(), support)
+        assert torch.allclose(out[j].double(), ref, atol=1e-5)
+    assert torch.allclose(out.sum(-1), torch.ones(6), atol=1e-5)
+
+
+def test_margin_and_dominance_losses_match_loops():
+    q = torch.randn(5, 4, 5) * 0.02
+    logits = torch.randn(5, 4, 5, 7)
+    demo = torch.randint(0, 5, (5, 4))
+    m = losses.margin_loss(q, demo, 0.01)
+    dom = losses.dominance_loss(logits, demo)
+    cdf = torch.softmax(logits, -1).cumsum(-1)
+    for i in range(5):
+        for d in range(4):
+            a = demo[i, d].item()
+            others = [b for b in range(5) if b != a]
+            ref_m = sum(max(0.0, 0.01 - (q[i, d, a] - q[i, d, b]).item()) for b in others) / 5
+            ref_d = sum(F.relu(cdf[i, d, a] - cdf[i, d, b]).sum().item() for b in others) / 4
+            assert abs(m[i, d].item() - ref_m) < 1e-6
+            assert abs(dom[i, d].item() - ref_d) < 1e-5
+
+
+def test_masked_mean_guards_empty():
+    assert losses.masked_mean(torch.ones(3), torch.zeros(3)).item() == 0.0
+    assert losses.masked_mean(torch.tensor([1.0, 3.0]), torch.tensor([1.0, 1.0])).item() == 2.0
+
+
+def test_nstep_and_chunked_returns_match_loop():
+    gamma, n, h = 0.9, 6, 4
+    r = torch.rand(n, h)
+    pad = torch.rand(n, h) > 0.6
+    next_pad = torch.rand(n) > 0.5
+    ret = losses.nstep_returns(r, pad, gamma)
+    disc = losses.bootstrap_discount(next_pad, gamma, h, ret)
+    for i in range(n):
+        ref = sum(gamma**j * r[i, j].item() for j in range(h) if not pad[i, j])
+        assert abs(ret[i].item() - ref) < 1e-5
+        assert abs(disc[i].item() - (0.0 if next_pad[i] else gamma**h)) < 1e-6
+
+
+def test_temporal_ensemble_oldest_first_matches_loop():
+    k, m, steps = 4, 0.3, 9
+    preds = torch.randn(steps, 2, k, 3)
+    ens = TemporalEnsembler(m, k)
+    for t in range(steps):
+        out = ens.update(preds[t])
+        covering = [s for s in range(max(0, t - k + 1), t + 1)]  # oldest first
+        w = torch.tensor([math.exp(-m * i) for i in range(len(covering))])
+        ref = sum(w[i] * preds[s, :, t - s] for i, s in enumerate(covering)) / w.sum()
+        assert torch.allclose(out, ref, atol=1e-5)
+
+
+def test_random_shift_equals_drq_grid_sample():
+    x = torch.rand(6, 3, 12, 12)
+    pad = 2
+    torch.manual_seed(1)
+    out = random_shift(x, pad)
+    torch.manual_seed(1)
+    shift = torch.randint(0, 2 * pad + 1, (6, 2)).float()
+    # DrQ-v2's RandomShiftsAug, with its (x, y) shift ordered as ours (rows, cols) -> grid (cols, rows).
+    n, _, h, w = x.shape
+    padded = F.pad(x, (pad,) * 4, mode="replicate")
+    eps = 1.0 / (h + 2 * pad)
+    arange = torch.linspace(-1.0 + eps, 1.0 - eps, h + 2 * pad)[:h]
+    base = torch.stack([arange.unsqueeze(0).repeat(h, 1), arange.unsqueeze(1).repeat(1, h)], dim=2)
+    grid = base.unsqueeze(0).repeat(n, 1, 1, 1) + (shift[:, [1, 0]] * 2.0 / (h + 2 * pad))[:, None, None]
+    ref = F.grid_sample(padded, grid, padding_mode="zeros", align_corners=False)
+    assert torch.allclose(out, ref, atol=1e-5)

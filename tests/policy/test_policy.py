@@ -1,0 +1,171 @@
+"""CQNASPolicy end to end on small configs: training step, acting, save/load, processors, LeRobot factory."""
+
+import pytest
+import torch
+from conftest import CAM, make_batch, make_config
+from safetensors.torch import load_file
+
+from cqnas_lerobot import batch_layout as bl
+from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy, make_cqnas_pre_post_processors
+
+
+def _train(policy, batch, steps):
+    opt = policy.config.get_optimizer_preset().build(policy.get_optim_params())
+    opt.param_groups[0]["lr"] = 3e-3
+    first = None
+    for _ in range(steps):
+        loss, info = policy.forward(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        policy.update()
+        first = loss.item() if first is None else first
+    return first, loss.item(), info
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},
+        {"action_sequence": 1},  # plain CQN
+        {"backup": "chunked"},
+        {"backup": "n_step", "n_step": 2, "image": False, "use_dueling": False, "use_distributional": False},
+    ],
+)
+def test_forward_loss_decreases_on_fixed_batch(kw):
+    cfg = make_config(**kw)
+    policy = CQNASPolicy(cfg).train()
+    first, last, info = _train(policy, make_batch(cfg), 30)
+    assert last < first
+    assert all(isinstance(v, float) for v in info.values())
+
+
+def test_target_critic_tracks_online_by_polyak():
+    cfg = make_config(image=False)
+    policy = CQNASPolicy(cfg)
+    p, t = next(policy.critic.parameters()), next(policy.critic_target.parameters())
+    with torch.no_grad():
+        p.add_(1.0)
+    before = t.clone()
+    policy.update()
+    assert torch.allclose(t, before + cfg.critic_target_tau * (p - before))
+    assert all(not q.requires_grad for q in policy.critic_target.parameters())
+    assert not any(q is t for q in policy.get_optim_params())
+
+
+def test_batch_without_demos_and_episode_flags():
+    cfg = make_config(image=False)
+    policy = CQNASPolicy(cfg)
+    batch = make_batch(cfg)
+    batch[bl.DEMO][:] = False
+    loss, info = policy.forward(batch)
+    assert torch.isfinite(loss) and info["margin_loss"] == 0.0
+    del batch[bl.DEMO]  # lerobot-train: no demo key, no metadata -> all demos
+    assert policy.demo_flags(batch).all()
+    policy.episode_is_demo = torch.tensor([True, False] * 4)
+    assert policy.demo_flags(batch).tolist() == [True, False] * 4
+
+
+@pytest.mark.parametrize("execution", ["temporal_ensemble", "open_loop", "first_action"])
+def test_select_action_modes_and_exploration(execution):
+    cfg = make_config(execution=execution)
+    policy = CQNASPolicy(cfg).eval()
+    obs = {bl.OBS_STATE: torch.randn(3, 4), CAM: torch.rand(3, 3, 16, 16)}
+    chunk = policy.predict_action_chunk(obs)
+    assert chunk.shape == (3, cfg.action_sequence, 3) and chunk.abs().max() <= 1
+    for _ in range(5):
+        a = policy.select_action(obs)
+        assert a.shape == (3, 3)
+    assert len(policy._history[bl.OBS_STATE]) == cfg.frame_stack
+    policy.exploration(True)
+    b = policy.select_action(obs)
+    assert b.shape == (3, 3) and b.abs().max() <= 1
+    policy.reset()
+    assert policy._history == {}
+
+
+def test_save_load_identical_actions_and_strict_keys(tmp_path):
+    cfg = make_config()
+    policy = CQNASPolicy(cfg)
+    _train(policy, make_batch(cfg), 3)  # move the target away from the online critic
+    policy.save_pretrained(tmp_path)
+    saved = set(load_file(str(tmp_path / "model.safetensors")))
+    assert saved == set(policy.state_dict())
+    assert any(k.startswith("critic_target.") for k in saved)
+    loaded = CQNASPolicy.from_pretrained(tmp_path)
+    assert set(loaded.state_dict()) == saved
+    for k, v in policy.state_dict().items():
+        assert torch.equal(v, loaded.state_dict()[k]), k
+    policy.eval()
+    obs = {bl.OBS_STATE: torch.randn(2, 4), CAM: torch.rand(2, 3, 16, 16)}
+    assert torch.equal(policy.predict_action_chunk(obs), loaded.predict_action_chunk(obs))
+
+
+def _stats(cfg):
+    return {
+        bl.OBS_STATE: {"mean": torch.zeros(4) + 1, "std": torch.ones(4) * 2},
+        bl.ACTION: {"min": torch.tensor([-2.0, 0.0, 1.0]), "max": torch.tensor([2.0, 1.0, 5.0])},
+        CAM: {"mean": torch.zeros(3, 1, 1), "std": torch.ones(3, 1, 1)},
+    }
+
+
+def test_processors_round_trip_resize_and_save_load(tmp_path):
+    from lerobot.processor import PolicyProcessorPipeline
+    from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
+
+    cfg = make_config(action_margin=0.2)
+    pre, post = make_cqnas_pre_post_processors(cfg, dataset_stats=_stats(cfg))
+    raw = torch.tensor([[-2.0, 0.0, 1.0], [2.0, 1.0, 5.0], [0.3, 0.5, 2.0]])
+    out = pre({bl.OBS_STATE: torch.ones(3, 4) * 3, CAM: torch.rand(3, 3, 48, 48), bl.ACTION: raw})
+    assert out[CAM].shape == (3, 3, 16, 16)
+    assert torch.allclose(out[bl.OBS_STATE], torch.ones(3, 4), atol=1e-5)
+    assert out[bl.ACTION].abs().max() <= 1 / 1.4 + 1e-5  # widened by 20% of the range on each side
+    assert torch.allclose(post(out[bl.ACTION]), raw, atol=1e-5)
+    window = pre(
+        {
+            bl.OBS_STATE: torch.ones(2, 5, 4),
+            CAM: torch.randint(0, 255, (2, 5, 3, 480, 480), dtype=torch.uint8),
+        }
+    )
+    assert window[CAM].shape == (2, 5, 3, 16, 16) and window[CAM].dtype == torch.uint8
+    pre.save_pretrained(tmp_path)
+    post.save_pretrained(tmp_path)
+    pre2 = PolicyProcessorPipeline.from_pretrained(tmp_path, config_filename="policy_preprocessor.json")
+    post2 = PolicyProcessorPipeline.from_pretrained(
+        tmp_path, config_filename="policy_postprocessor.json",
+        to_transition=policy_action_to_transition, to_output=transition_to_policy_action,
+    )  # fmt: skip
+    assert "cqnas_image_resize" in (tmp_path / "policy_preprocessor.json").read_text()
+    out2 = pre2({bl.OBS_STATE: torch.ones(3, 4) * 3, CAM: torch.rand(3, 3, 48, 48), bl.ACTION: raw})
+    assert torch.allclose(out2[bl.ACTION], out[bl.ACTION]) and out2[CAM].shape == (3, 3, 16, 16)
+    assert torch.allclose(post2(out2[bl.ACTION]), raw, atol=1e-5)
+
+
+def test_plugin_registration_and_lerobot_factory():
+    from lerobot.configs import PreTrainedConfig
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+    import lerobot_policy_cqnas  # noqa: F401
+
+    assert "cqnas" in PreTrainedConfig.get_known_choices()
+    assert PreTrainedConfig.get_choice_class("cqnas") is CQNASConfig
+    assert get_policy_class("cqnas") is CQNASPolicy
+    cfg = make_config()
+    pre, post = make_pre_post_processors(cfg, dataset_stats=_stats(cfg))
+    assert any(type(s).__name__ == "ImageResizeProcessorStep" for s in pre.steps)
+
+
+def test_config_delta_indices_and_validation():
+    cfg = make_config(frame_stack=3, action_sequence=4, backup="chunked")
+    assert cfg.observation_delta_indices == list(range(-2, 5))
+    assert cfg.action_delta_indices == [0, 1, 2, 3] and cfg.reward_delta_indices == [0, 1, 2, 3]
+    assert make_config(backup="n_step", n_step=3).reward_delta_indices == [0, 1, 2]
+    assert make_config().horizon == 1
+    with pytest.raises(ValueError, match="backup"):
+        make_config(backup="two_step")
+    with pytest.raises(ValueError, match="execution"):
+        make_config(execution="closed_loop")
+    cfg = make_config()
+    cfg.output_features = {}
+    with pytest.raises(ValueError, match="action"):
+        cfg.validate_features()

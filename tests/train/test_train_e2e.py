@@ -1,0 +1,183 @@
+"""Real end-to-end cqnas-train runs on reach-v3 (state): offline, online, export, resume after kill -9."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file
+
+from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
+from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy
+from cqnas_lerobot.train.checkpoint import BUFFER_FILE, PRETRAINED_DIR, STATE_FILE
+from cqnas_lerobot.train.cli import train
+from cqnas_lerobot.train.config import CQNASTrainConfig
+from cqnas_lerobot.train.run_log import read_jsonl
+
+TINY_POLICY = dict(
+    frame_stack=1, action_sequence=4, hidden_dim=64, feature_dim=32, device="cpu", push_to_hub=False
+)
+
+
+def tiny_config(dataset, out: Path, **overrides) -> CQNASTrainConfig:
+    kwargs = dict(
+        dataset=dataset,
+        env=CQNASMetaWorldEnvConfig(task="reach-v3", obs_type="state", episode_length=60),
+        policy=CQNASConfig(**TINY_POLICY),
+        output_dir=out,
+        offline_steps=30,
+        online_steps=120,
+        batch_size=32,
+        eval_episodes=2,
+        video_episodes=1,
+        log_freq=10,
+        seed=3,
+    )
+    kwargs.update(overrides)
+    return CQNASTrainConfig(**kwargs)
+
+
+def test_offline_online_export_end_to_end(reach_state_dataset, tmp_path):
+    out = tmp_path / "run"
+    summary = train(tiny_config(reach_state_dataset, out))
+
+    # what the user is told about exists: policy folder, curve, video, logs
+    policy_dir = Path(summary["policy_dir"])
+    for name in ("config.json", "model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json",
+                 "train_config.json", "README.md"):  # fmt: skip
+        assert (policy_dir / name).is_file(), name
+    assert Path(summary["learning_curve"]).stat().st_size > 10_000
+    assert summary["videos"] and Path(summary["videos"][0]).stat().st_size > 1000
+    evals = read_jsonl(out / "eval.jsonl")
+    assert [e["phase"] for e in evals] == ["offline", "online"] and all(e["final"] for e in evals)
+    metrics = read_jsonl(out / "metrics.jsonl")
+    assert {m["phase"] for m in metrics} == {"offline", "online"}
+    assert summary["online_steps"] == 120 and summary["updates"] == 30 + 120
+    assert summary["online_episodes"] >= 2  # 60-step episodes
+
+    # export then import: same weights (target critic included) and the same greedy actions
+    loaded = CQNASPolicy.from_pretrained(policy_dir).eval()
+    saved = load_file(policy_dir / "model.safetensors")
+    assert set(saved) == set(loaded.state_dict()) and any(k.startswith("critic_target.") for k in saved)
+    ckpt_weights = load_file(out / "checkpoints" / "last" / PRETRAINED_DIR / "model.safetensors")
+    for key, value in saved.items():
+        torch.testing.assert_close(value, ckpt_weights[key], rtol=0, atol=0)
+    obs = {"observation.state": torch.randn(3, 39)}
+    twin = CQNASPolicy.from_pretrained(policy_dir).eval()
+    torch.manual_seed(0)  # bins still tied after a few updates are broken at random (the paper's rule)
+    expected = loaded.predict_action_chunk(obs)
+    torch.manual_seed(0)
+    torch.testing.assert_close(twin.predict_action_chunk(obs), expected, rtol=0, atol=0)
+
+
+def test_success_relabels_online_episode_as_demo(reach_state_dataset, tmp_path):
+    from cqnas_lerobot.train.cli import Trainer
+    from cqnas_lerobot.train.rollout import EpisodeRecord
+
+    trainer = Trainer(tiny_config(reach_state_dataset, tmp_path / "r"))
+    for success in (False, True):
+        record = EpisodeRecord()
+        for t in range(5):
+            record.add(
+                {"observation.state": np.zeros(39, np.float32)},
+                np.zeros(4, np.float32),
+                float(success and t == 4),
+            )
+        trainer.store_episode(record, success)
+    online = trainer.replay.online
+    assert online.num_episodes == 2 and online.num_demo_episodes == 1
+    assert set(online.demo_frames.tolist()) == set(range(5, 10))
+    assert trainer.state["online_successes"] == 1
+
+
+def run_cli(args, **popen):
+    cmd = [sys.executable, "-m", "cqnas_lerobot.train.cli", *args]
+    env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1")
+    return subprocess.Popen(
+        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **popen
+    )
+
+
+def test_kill_9_during_online_phase_then_resume(reach_state_dataset, tmp_path):
+    out = tmp_path / "run"
+    ds = reach_state_dataset
+    args = [
+        f"--dataset.repo_id={ds.repo_id}", f"--dataset.root={ds.root}", "--dataset.camera_keys=[]",
+        "--dataset.success_from=column", "--env.task=reach-v3", "--env.obs_type=state", "--env.episode_length=60",
+        "--policy.type=cqnas", *[f"--policy.{k}={v}" for k, v in TINY_POLICY.items()],
+        f"--output_dir={out}", "--offline_steps=20", "--online_steps=100000", "--save_freq=40",
+        "--batch_size=16", "--eval_episodes=1", "--video_episodes=0", "--log_freq=10",
+    ]  # fmt: skip
+    proc = run_cli(args)
+    last = out / "checkpoints" / "last"
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if last.exists() and int(last.resolve().name.split("_")[1]) >= 120:
+            break
+        time.sleep(0.5)
+    assert proc.poll() is None, proc.stdout.read()
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+    # no half checkpoint: every checkpoint folder is complete, `last` points at one
+    for folder in (out / "checkpoints").iterdir():
+        if folder.name.startswith(".") or folder.name == "last":
+            continue
+        for name in (
+            STATE_FILE,
+            BUFFER_FILE,
+            f"{PRETRAINED_DIR}/model.safetensors",
+            f"{PRETRAINED_DIR}/config.json",
+        ):
+            assert (folder / name).is_file(), (folder, name)
+    before = torch.load(last / STATE_FILE, weights_only=False)["state"]
+    buffer_before = int(np.load(last / BUFFER_FILE)["episode_lengths"].sum())
+    assert before["env_step"] >= 120 and buffer_before > 0
+
+    resumed = run_cli(
+        [
+            f"--config_path={out / 'train_config.json'}",
+            "--resume=true",
+            f"--online_steps={before['env_step'] + 40}",
+        ]
+    )
+    output, _ = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["online_steps"] == before["env_step"] + 40
+    assert summary["updates"] == before["update"] + 40  # utd 1: the counter continued, no restart
+    final_state = torch.load(last / STATE_FILE, weights_only=False)["state"]
+    assert final_state["online_episodes"] >= before["online_episodes"]
+    assert int(np.load(last / BUFFER_FILE)["episode_lengths"].sum()) >= buffer_before
+    # the evaluation history continued: the offline evaluation from before the kill is still first
+    assert final_state["evals"][: len(before["evals"])] == before["evals"]
+    assert final_state["evals"][-1]["phase"] == "online" and final_state["evals"][-1]["final"]
+
+
+def test_state_dicts_equal_after_restore(reach_state_dataset, tmp_path):
+    from cqnas_lerobot.train.cli import Trainer
+    from cqnas_lerobot.train.run_log import RunLog
+
+    cfg = tiny_config(reach_state_dataset, tmp_path / "r")
+    first = Trainer(cfg)
+    for _ in range(5):
+        first.update()
+    first.state["env_step"] = 17
+    checkpoint = first.save()
+    second = Trainer(tiny_config(reach_state_dataset, tmp_path / "r", resume=True))
+    second.log = RunLog(tmp_path / "r", {}, False, False, "")
+    second.restore(checkpoint)
+    a, b = first.policy.state_dict(), second.policy.state_dict()
+    assert set(a) == set(b)
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
+    opt_a, opt_b = first.optimizer.state_dict(), second.optimizer.state_dict()
+    for index, state in opt_a["state"].items():
+        torch.testing.assert_close(state["exp_avg"], opt_b["state"][index]["exp_avg"], rtol=0, atol=0)
+    assert second.state == first.state
+    assert first.rng.random() == second.rng.random()
