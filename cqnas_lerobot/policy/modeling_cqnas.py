@@ -74,12 +74,9 @@ class CQNASPolicy(PreTrainedPolicy):
         action = batch[bl.ACTION].clamp(-1.0, 1.0)  # [N, K, D]
         idx = codec.encode(action, cfg.levels, cfg.bins).movedim(0, 1)  # [N, L, K, D]
         prev = codec.previous_level_actions(idx.movedim(1, 0), cfg.bins).movedim(0, 1)
-        valid = (
-            ~batch[bl.ACTION + bl.PAD_SUFFIX]
-            if bl.ACTION + bl.PAD_SUFFIX in batch
-            else torch.ones_like(action[..., 0], dtype=torch.bool)
-        )
-        weight = valid[:, None, :, None].float()  # over [N, L, K, D]
+        pad = batch.get(bl.ACTION + bl.PAD_SUFFIX)  # steps past the episode end are masked out
+        valid = torch.ones_like(action[..., 0]) if pad is None else (~pad.bool()).float()
+        weight = valid[:, None, :, None].expand_as(idx).float()  # over [N, L, K, D]
         demo = self.demo_flags(batch).float()
 
         with self._autocast():
@@ -122,7 +119,7 @@ class CQNASPolicy(PreTrainedPolicy):
 
         info = {"td_loss": critic_loss.item(), "demo_fraction": demo.mean().item()}
         loss = cfg.critic_lambda * critic_loss
-        per_sample = weight.sum((1, 2, 3)).clamp(min=1.0)
+        per_sample = weight.sum((1, 2, 3)).clamp(min=1.0)  # valid (level, step, dim) entries per sample
         if cfg.use_margin_loss:
             margin = (losses.margin_loss(q, idx, cfg.bc_margin) * weight).sum((1, 2, 3)) / per_sample
             margin = losses.masked_mean(margin, demo)

@@ -1,0 +1,1 @@
+"""Experiment scripts (one command each); shared helpers in experiments/common.py."""
