@@ -58,8 +58,16 @@ class CQNASPolicy(PreTrainedPolicy):
 
     def reset(self) -> None:
         self._history: dict[str, deque] = {}
-        self._queue: deque = deque()
+        self._new_episode: Tensor | None = None  # [B] envs whose next frame starts an episode
+        self._chunk: Tensor | None = None  # open-loop: the plan [B, K, D] and the step each env is at
+        self._chunk_step: Tensor | None = None
         self._ensembler = TemporalEnsembler(self.config.temporal_ensemble_m, self.config.action_sequence)
+
+    def reset_envs(self, mask: Tensor) -> None:
+        """reset() for the envs where `mask` [B] is True only (vector envs that autoreset one env)."""
+        mask = mask.bool().view(-1)
+        self._new_episode = mask if self._new_episode is None else self._new_episode | mask
+        self._ensembler.reset_envs(mask)
 
     @torch.no_grad()
     def update(self) -> None:
@@ -147,16 +155,31 @@ class CQNASPolicy(PreTrainedPolicy):
         """One action [B, D] per environment. `explore` overrides the `exploration()` switch for this call."""
         cfg = self.config
         stacked = self._stack_observation(batch, push=True)
+        new_episode, self._new_episode = self._new_episode, None
         if cfg.execution == "open_loop":
-            if not self._queue:
-                self._queue.extend(self._greedy_chunk(stacked).unbind(1))
-            action = self._queue.popleft()
+            action = self._open_loop_step(stacked, new_episode)
         elif cfg.execution == "first_action":
             action = self._greedy_chunk(stacked)[:, 0]
         else:
             action = self._ensembler.update(self._greedy_chunk(stacked))
         if self._explore if explore is None else explore:
             action = (action + cfg.exploration_std * torch.randn_like(action)).clamp(-1.0, 1.0)
+        return action
+
+    def _open_loop_step(self, stacked: dict[str, Tensor], new_episode: Tensor | None) -> Tensor:
+        """Run each env's K planned actions, then re-plan (every env on its own clock)."""
+        k = self.config.action_sequence
+        if self._chunk is None or self._chunk.shape[0] != len(next(iter(stacked.values()))):
+            self._chunk = self._greedy_chunk(stacked)
+            self._chunk_step = torch.zeros(len(self._chunk), dtype=torch.long, device=self._chunk.device)
+        replan = self._chunk_step >= k
+        if new_episode is not None:
+            replan |= new_episode.to(replan.device)
+        if replan.any():
+            self._chunk = torch.where(replan[:, None, None], self._greedy_chunk(stacked), self._chunk)
+            self._chunk_step = torch.where(replan, 0, self._chunk_step)
+        action = self._chunk[torch.arange(len(self._chunk)), self._chunk_step]
+        self._chunk_step = self._chunk_step + 1
         return action
 
     def _greedy_chunk(self, stacked: dict[str, Tensor]) -> Tensor:
@@ -177,6 +200,9 @@ class CQNASPolicy(PreTrainedPolicy):
             if hist is None or hist[-1].shape != x.shape:
                 hist = deque([x] * s, maxlen=s)  # episode start: repeat the first frame (LeRobot's padding)
             else:
+                if self._new_episode is not None:  # envs that just reset: their history is the new frame
+                    m = self._new_episode.to(x.device).view(-1, *[1] * (x.dim() - 1))
+                    hist = [torch.where(m, x, old) for old in hist]
                 hist = deque(hist, maxlen=s)
                 hist.append(x)
             if push:

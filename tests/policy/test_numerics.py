@@ -116,6 +116,21 @@ def test_temporal_ensemble_oldest_first_matches_loop():
         assert torch.allclose(out, ref, atol=1e-5)
 
 
+def test_temporal_ensemble_resets_one_env_of_a_batch():
+    """Env 0 starts a new episode at step 3 while env 1 goes on: each matches its own single-env ensembler."""
+    k, m, steps, reset_at = 4, 0.1, 8, 3
+    preds = torch.randn(steps, 2, k, 3)
+    batched = TemporalEnsembler(m, k)
+    singles = [TemporalEnsembler(m, k), TemporalEnsembler(m, k)]
+    for t in range(steps):
+        if t == reset_at:
+            batched.reset_envs(torch.tensor([True, False]))
+            singles[0].reset()
+        out = batched.update(preds[t])
+        for env, single in enumerate(singles):
+            assert torch.allclose(out[env], single.update(preds[t, env : env + 1])[0], atol=1e-6)
+
+
 def test_random_shift_equals_drq_grid_sample():
     x = torch.rand(6, 3, 12, 12)
     pad = 2

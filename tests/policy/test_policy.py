@@ -84,6 +84,22 @@ def test_select_action_modes_and_exploration(execution):
     assert policy._history == {}
 
 
+def test_reset_envs_restarts_only_the_finished_env():
+    cfg = make_config(execution="open_loop", frame_stack=2)
+    policy = CQNASPolicy(cfg).eval()
+    first = {bl.OBS_STATE: torch.randn(3, 4), CAM: torch.rand(3, 3, 16, 16)}
+    second = {bl.OBS_STATE: torch.randn(3, 4), CAM: torch.rand(3, 3, 16, 16)}
+    policy.select_action(first)
+    policy.select_action(first)
+    policy.reset_envs(torch.tensor([False, True, False]))
+    policy.select_action(second)
+    old, new = policy._history[bl.OBS_STATE]
+    assert torch.equal(new, second[bl.OBS_STATE])
+    assert torch.equal(old[1], second[bl.OBS_STATE][1])  # the reset env sees only its new episode
+    assert torch.equal(old[[0, 2]], first[bl.OBS_STATE][[0, 2]])  # the others keep their history
+    assert policy._chunk_step.tolist() == [3, 1, 3]  # the reset env re-planned, the others run their plan
+
+
 def test_save_load_identical_actions_and_strict_keys(tmp_path):
     cfg = make_config()
     policy = CQNASPolicy(cfg)

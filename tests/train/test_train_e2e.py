@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 from safetensors.torch import load_file
 
@@ -17,6 +18,7 @@ from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy
 from cqnas_lerobot.train.checkpoint import BUFFER_FILE, PRETRAINED_DIR, STATE_FILE
 from cqnas_lerobot.train.cli import train
 from cqnas_lerobot.train.config import CQNASTrainConfig
+from cqnas_lerobot.train.export import push_policy
 from cqnas_lerobot.train.run_log import read_jsonl
 
 TINY_POLICY = dict(
@@ -44,7 +46,7 @@ def tiny_config(dataset, out: Path, **overrides) -> CQNASTrainConfig:
 
 def test_offline_online_export_end_to_end(reach_state_dataset, tmp_path):
     out = tmp_path / "run"
-    summary = train(tiny_config(reach_state_dataset, out))
+    summary = train(tiny_config(reach_state_dataset, out, n_envs=2))  # 2 envs: per-env policy resets
 
     # what the user is told about exists: policy folder, curve, video, logs
     policy_dir = Path(summary["policy_dir"])
@@ -59,6 +61,13 @@ def test_offline_online_export_end_to_end(reach_state_dataset, tmp_path):
     assert {m["phase"] for m in metrics} == {"offline", "online"}
     assert summary["online_steps"] == 120 and summary["updates"] == 30 + 120
     assert summary["online_episodes"] >= 2  # 60-step episodes
+
+    # no network here: pushing fails with a message that names the repo and where the policy is, and
+    # leaves the export untouched
+    before = {p.name: p.stat().st_size for p in policy_dir.iterdir()}
+    with pytest.raises(RuntimeError, match=f"'user/cqnas-test'.*{policy_dir}"):
+        push_policy(policy_dir, "user/cqnas-test")
+    assert {p.name: p.stat().st_size for p in policy_dir.iterdir()} == before
 
     # export then import: same weights (target critic included) and the same greedy actions
     loaded = CQNASPolicy.from_pretrained(policy_dir).eval()
