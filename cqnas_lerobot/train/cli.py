@@ -111,9 +111,12 @@ class Trainer:
             self.eval_envs = make_vector_env(cfg.eval_n_envs, cfg.async_envs, **cfg.env.gym_kwargs)
         self.policy.eval()
         video = self.run_dir / "videos" / f"{phase}_final.mp4" if final and cfg.video_episodes else None
-        result = evaluate(
-            self.actor, self.eval_envs, cfg.eval_episodes, cfg.eval_seed, video, cfg.video_episodes, fps=30
-        )
+        # Its own torch RNG (the greedy tie-break draws from it): reproducible, and training's stream is kept.
+        with torch.random.fork_rng():
+            torch.manual_seed(cfg.eval_seed)
+            result = evaluate(
+                self.actor, self.eval_envs, cfg.eval_episodes, cfg.eval_seed, video, cfg.video_episodes, 30
+            )
         self.policy.train()
         self.policy.reset()
         row = {"phase": phase, "update": self.state["update"], "env_step": self.state["env_step"], **result}
@@ -170,8 +173,11 @@ class Trainer:
         self.online_phase()
         return self.finish()
 
-    def _maybe(self, counter: int, phase: str) -> None:
+    def _maybe(self, counter: int, phase: str, end: int) -> None:
+        """Periodic evaluation and checkpoint; at the phase end the final ones run instead."""
         cfg = self.cfg
+        if counter == end:
+            return
         if cfg.eval_freq and counter % cfg.eval_freq == 0:
             self.evaluate(phase)
         if cfg.save_freq and counter % cfg.save_freq == 0:
@@ -194,7 +200,7 @@ class Trainer:
                         {"phase": "offline", "update": s["update"], "updates_per_s": ups, **info}, s["update"]
                     )
                     bar.set_postfix(loss=f"{info['loss']:.3f}", ups=f"{ups:.1f}")
-                self._maybe(s["update"], "offline")
+                self._maybe(s["update"], "offline", cfg.offline_steps)
             bar.close()
             row = self.evaluate("offline", final=True)
             row["final"] = True
@@ -242,9 +248,9 @@ class Trainer:
                     sps=f"{sps:.1f}", eval_success=f"{last_success:.2f}", episodes=s["online_episodes"]
                 )
             for step in range(s["env_step"] - n + 1, s["env_step"] + 1):
-                if cfg.eval_freq and step % cfg.eval_freq == 0:
+                if cfg.eval_freq and step % cfg.eval_freq == 0 and step < cfg.online_steps:
                     last_success = self.evaluate("online")["success_rate"]
-                if cfg.save_freq and step % cfg.save_freq == 0:
+                if cfg.save_freq and step % cfg.save_freq == 0 and step < cfg.online_steps:
                     self.save()
         bar.close()
         row = self.evaluate("online", final=True)
