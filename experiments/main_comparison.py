@@ -1,0 +1,97 @@
+"""Main comparison on the noisy Meta-World suite: CQN-AS (K=16, K=4) vs CQN (K=1) vs behaviour cloning with
+LeRobot's ACT, same datasets, same budget, same held-out evaluation seeds.
+
+    .venv/bin/python experiments/main_comparison.py --seeds 5 --out outputs/experiments/main_comparison
+    .venv/bin/python experiments/main_comparison.py --seeds 2 --offline_steps 200 --online_steps 300 \
+        --eval_episodes 10 --pixel_tasks none --set policy.hidden_dim=128      # a small CPU budget
+
+State runs on every --tasks task, pixel runs (84x84 corner2 + 4-dim hand state) on --pixel_tasks.
+CQN-AS / CQN: cqnas-train, offline then online; final success = the online phase's final evaluation.
+ACT: `lerobot-train --policy.type=act` on the successful demos of the same dataset, as many updates as
+CQN-AS makes (offline + online) at the same samples per update (2 x batch), evaluated with `lerobot-eval`
+on the same env and seeds. State-only ACT: see experiments/lerobot_plugin (LeRobot's ACT needs an image or
+observation.environment_state, so the state is given as both).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from experiments import common  # noqa: E402
+from experiments.common import Method, Run  # noqa: E402
+
+# ------------------------------------------------------------------------------------ hyperparameters
+SEEDS = 5
+TASKS = ["drawer-open-v3", "push-v3", "pick-place-v3"]
+PIXEL_TASKS = ["drawer-open-v3"]  # "none": skip the pixel setting
+NOISE = "noisy"
+OFFLINE_STEPS = 300  # gradient updates on the demos
+ONLINE_STEPS = 1500  # env steps, one update each
+EVAL_EPISODES = 10
+DATASET_EPISODES = 20
+METHODS = [
+    Method("cqnas_k16", "CQN-AS K=16", overrides={"policy.action_sequence": 16}),
+    Method("cqnas_k4", "CQN-AS K=4", overrides={"policy.action_sequence": 4}),
+    Method("cqn", "CQN (K=1)", overrides={"policy.action_sequence": 1}),
+    Method("act", "ACT (BC, LeRobot)", kind="act"),
+]
+# LeRobot's ACT, CPU-sized (defaults: dim 512, ff 3200, 4+4 layers, 40M parameters: ~6 s/update here),
+# no pretrained backbone (no network), chunk 16 with ACT's temporal ensembling (0.01), as CQN-AS K=16.
+ACT = {
+    "policy.pretrained_backbone_weights": "null",
+    "policy.chunk_size": 16,
+    "policy.n_action_steps": 1,
+    "policy.temporal_ensemble_coeff": 0.01,
+    "policy.dim_model": 128,
+    "policy.dim_feedforward": 512,
+    "policy.n_heads": 4,
+    "policy.n_encoder_layers": 2,
+    "policy.n_vae_encoder_layers": 2,
+    "policy.optimizer_lr": 1e-4,  # ACT's 1e-5 is for 100k updates; these budgets are a few hundred
+}
+
+
+def extra_args(parser):
+    parser.add_argument("--pixel_tasks", nargs="+", default=PIXEL_TASKS, help="tasks with pixels; 'none'")
+    parser.add_argument("--noise", default=NOISE, help="dataset noise preset")
+    common.add_act_args(parser)
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    args = common.parse_args(
+        __doc__, seeds=SEEDS, tasks=TASKS, offline_steps=OFFLINE_STEPS, online_steps=ONLINE_STEPS,
+        eval_episodes=EVAL_EPISODES, out="outputs/experiments/main_comparison",
+        dataset_episodes=DATASET_EPISODES, extra=extra_args, argv=argv,
+    )  # fmt: skip
+    args.act_config = ACT
+    methods = common.select_methods(METHODS, args.methods)
+    pixel_tasks = [t for t in args.pixel_tasks if t.lower() != "none"]
+    settings = [("state", "state", args.tasks), ("pixels", "pixels", pixel_tasks)]
+    runs = [
+        Run(setting, m, task, seed, obs=obs, noise=args.noise)
+        for seed in args.seed_list
+        for setting, obs, tasks in settings
+        for task in tasks
+        for m in methods
+    ]
+    results = common.execute(args, runs)
+    rows = common.summarize(results)
+    notes = (
+        f"Datasets: `{args.noise}` noise. ACT: `lerobot-train --policy.type=act` with {ACT}, trained on the "
+        "successful episodes for offline_steps + online_steps updates at batch 2 x batch_size, evaluated by "
+        "`lerobot-eval` (state: `--env.type=cqnas_metaworld_envstate` from experiments/lerobot_plugin, the "
+        "project's env with the state also given as observation.environment_state, which LeRobot's ACT "
+        "needs without images). ACT is offline-only: its offline and final success are the same evaluation."
+    )
+    common.write_report(args, "main_comparison", "main_comparison.py", "Main comparison (noisy Meta-World)",
+                        results, rows, notes)  # fmt: skip
+    common.plot_bars(rows, args.out / "main_comparison.png", f"{args.noise} demos, tasks: {args.tasks}")
+    print((args.out / "summary.md").read_text())
+    return rows
+
+
+if __name__ == "__main__":
+    main()

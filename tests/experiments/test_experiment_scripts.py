@@ -1,0 +1,140 @@
+"""Every experiment script end to end on a tiny budget, so none of them rots: 1 seed, push-v3, a 3-episode
+dataset, 5 offline updates, 10 online steps, one 20-step evaluation episode, tiny networks. In-process
+(--inprocess: no interpreter start-up per run) except the backups test, which covers the subprocess path."""
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))  # the repository's experiments package (not tests/experiments)
+
+from experiments import backups, common, compute, execution_modes, main_comparison, noise_sweep  # noqa: E402
+
+TASK = "push-v3"
+TINY_CQNAS = ["--set", "policy.hidden_dim=32", "--set", "batch_size=16", "--set", "env.episode_length=20",
+              "--set", "log_freq=5"]  # fmt: skip
+TINY_ACT = ["--act_set", "policy.dim_model=32", "--act_set", "policy.dim_feedforward=64", "--act_set",
+            "policy.n_encoder_layers=1", "--act_set", "policy.n_vae_encoder_layers=1"]  # fmt: skip
+
+
+def tiny(out: Path, cache: Path, *extra: str, inprocess: bool = True) -> list[str]:
+    return [
+        "--seeds", "1", "--tasks", TASK, "--offline_steps", "5", "--online_steps", "10",
+        "--eval_episodes", "1", "--dataset_episodes", "3", "--out", str(out), "--cache", str(cache),
+        *TINY_CQNAS, *(["--inprocess"] if inprocess else []), *extra,
+    ]  # fmt: skip
+
+
+def check_outputs(out: Path, name: str, n_runs: int) -> dict:
+    results = json.loads((out / "results.json").read_text())
+    assert len(results["runs"]) == n_runs
+    assert not list(out.glob("runs/**/*.failed.txt"))
+    assert not list(out.rglob("*.tmp"))  # atomic writes left nothing behind
+    summary = (out / "summary.md").read_text()
+    assert f"experiments/{name}.py" in summary and "IQM final success [95% CI]" in summary
+    assert (out / f"{name}.png").stat().st_size > 5_000
+    for run in results["runs"]:
+        assert 0.0 <= run["final_success"] <= 1.0 and run["command"]
+    return results
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("datasets")
+
+
+@pytest.fixture(scope="module")
+def main_out(tmp_path_factory, cache) -> Path:
+    out = tmp_path_factory.mktemp("main_comparison")
+    argv = tiny(out, cache, "--pixel_tasks", "none", "--methods", "cqnas_k16", "cqn", "act", *TINY_ACT)
+    main_comparison.main(argv)
+    return out
+
+
+def test_main_comparison_and_resume(main_out, cache):
+    results = check_outputs(main_out, "main_comparison", 3)
+    by_method = {r["method"]: r for r in results["runs"]}
+    assert by_method["cqnas_k16"]["K"] == 16 and by_method["cqn"]["K"] == 1
+    assert by_method["cqnas_k16"]["updates"] == 5 + 10 and by_method["cqnas_k16"]["env_steps"] == 10
+    act = by_method["act"]
+    assert act["updates"] == 15 and act["batch_size"] == 32 and "lerobot-eval" in act["command"]
+    assert "cqnas_metaworld_envstate" in act["command"]  # state-only ACT through the plugin env
+    assert len(act["final_successes"]) == 1
+    assert not (Path(by_method["cqn"]["run_dir"]) / "checkpoints").exists()  # policy/ only
+    assert (Path(by_method["cqn"]["policy_dir"]) / "model.safetensors").is_file()
+    # resumable: every run's JSON exists, so a rerun trains nothing
+    jsons = sorted(main_out.glob("runs/*/*/*/seed0.json"))
+    stamps = [p.stat().st_mtime_ns for p in jsons]
+    t0 = time.perf_counter()
+    main_comparison.main(
+        tiny(main_out, cache, "--pixel_tasks", "none", "--methods", "cqnas_k16", "cqn", "act")
+    )
+    assert time.perf_counter() - t0 < 10
+    assert [p.stat().st_mtime_ns for p in jsons] == stamps
+
+
+def test_execution_modes_of_main_policies(main_out, cache, tmp_path):
+    out = tmp_path / "modes"
+    execution_modes.main(tiny(out, cache, "--cqnas_k", "16", "--reuse_from", str(main_out)))
+    results = check_outputs(out, "execution_modes", 1 + len(execution_modes.MODES))
+    settings = [r["setting"] for r in results["runs"]]
+    assert settings == [execution_modes.TRAINED, *execution_modes.MODES]
+    assert "cqnas_k16" in results["runs"][0]["reused_from"]  # trained once, by the main comparison
+    # the same policy through lerobot-eval --policy.execution=... overrides
+    out2 = tmp_path / "modes_lerobot_eval"
+    execution_modes.main(tiny(out2, cache, "--cqnas_k", "16", "--reuse_from", str(main_out),
+                              "--modes", "open_loop", "--lerobot_eval"))  # fmt: skip
+    run = check_outputs(out2, "execution_modes", 2)["runs"][1]
+    assert "--policy.execution=open_loop" in run["command"]
+
+
+def test_noise_sweep_reusing_main_runs(main_out, cache, tmp_path):
+    out = tmp_path / "noise"
+    argv = tiny(out, cache, "--noises", "clean", "noisy", "--cqnas_k", "16", "--reuse_from", str(main_out))
+    noise_sweep.main(argv)
+    results = check_outputs(out, "noise_sweep", 4)
+    assert [g["noise"] for g in results["gaps"]] == ["clean", "noisy"]
+    assert [r["dataset"]["noise"] for r in results["runs"]] == ["clean", "clean", "noisy", "noisy"]
+    # the noisy runs are the main comparison's (same cqnas-train command up to --output_dir): not rerun
+    reused = [r.get("reused_from", "") for r in results["runs"]]
+    assert not reused[0] and not reused[1]
+    assert str(main_out) in reused[2] and "cqnas_k16" in reused[2] and "/cqn/" in reused[3]
+
+
+def test_backups_subprocess(cache, tmp_path):
+    out = tmp_path / "backups"
+    backups.main(tiny(out, cache, "--methods", "chunked", inprocess=False))
+    run = check_outputs(out, "backups", 1)["runs"][0]
+    assert (
+        run["launcher"] == "subprocess" and run["wall_s"] > 0 and "--policy.backup=chunked" in run["command"]
+    )
+    assert (Path(run["run_dir"]).with_name("seed0.log")).stat().st_size > 0
+
+
+def test_compute_from_results(main_out, cache, tmp_path):
+    out = tmp_path / "compute"
+    argv = tiny(out, cache, "--results_from", str(main_out), "--methods", "cqnas_k16", "cqn", "act",
+                "--bench_repeats", "1", *TINY_ACT)  # fmt: skip
+    compute.main(argv)
+    results = check_outputs(out, "compute", 3)
+    assert [b["method"] for b in results["bench"]] == ["cqnas_k16", "cqn", "act"]
+    assert all(b["s_per_update"] > 0 and b["params"] > 0 for b in results["bench"])
+
+
+def test_statistics_helpers():
+    runs = [{"task": t, "seed": s, "final_success": v} for t, vals in (("a", [0, 0.2, 1]), ("b", [1, 1, 1]))
+            for s, v in enumerate(vals)]  # fmt: skip
+    assert common.score_matrix(runs, "final_success").shape == (2, 3)
+    assert common.score_matrix(runs[:-1], "final_success").shape == (1, 5)  # ragged: one stratum
+    iqm, low, high = common.iqm_ci(runs, "final_success")
+    assert low <= iqm <= high
+    gap, low, high = common.iqm_gap_ci(runs, [{**r, "final_success": 0.0} for r in runs])
+    assert gap == pytest.approx(iqm) and low <= gap <= high
+    assert np.isnan(common.iqm_ci([], "final_success")[0])
+    assert common.parse_seeds("3") == [0, 1, 2] and common.parse_seeds("0,4") == [0, 4]
+    assert common.parse_overrides(["--a.b=1", "c=x=y"]) == {"a.b": "1", "c": "x=y"}
