@@ -1,4 +1,4 @@
-"""`make demo`: the whole job on an embedded default, sized for a 2-core CPU (about 10 minutes).
+"""`make demo`: the whole job on an embedded default, sized for a 2-core CPU (10.7 min measured with other jobs on the machine).
 
 1. cqnas-datagen: 20 noisy drawer-open demonstrations (state) as a LeRobot v3 dataset;
 2. cqnas-train: offline BC + Q pretraining, online fine-tuning in Meta-World, export (policies/demo_state.json);
@@ -22,7 +22,9 @@ TRAIN_PRESET = REPO / "policies" / "demo_state.json"
 
 def run(cmd: list[str]) -> None:
     print("\n$ " + " ".join(cmd), flush=True)
-    subprocess.run(cmd, check=True, env=dict(os.environ, HF_HUB_OFFLINE="1"))
+    # One OpenMP thread: the demo's networks are small, and spinning threads cost up to 10x on a busy CPU.
+    env = {"OMP_NUM_THREADS": "1", **os.environ, "HF_HUB_OFFLINE": "1"}
+    subprocess.run(cmd, check=True, env=env)
 
 
 def main() -> None:
