@@ -9,4 +9,5 @@ $P experiments/main_comparison.py $B --pixel_tasks none --methods cqnas_k4 cqn a
 $P experiments/execution_modes.py $B --cqnas_k 4 --reuse_from $O/main_comparison --out $O/execution_modes
 $P experiments/compute.py --results_from $O/main_comparison --act_set batch_size=64 --out $O/compute
 $P experiments/backups.py $B --cqnas_k 4 --reuse_from $O/main_comparison --out $O/backups
-$P experiments/noise_sweep.py $B --cqnas_k 4 --reuse_from $O/main_comparison --out $O/noise_sweep
+# the noise sweep ran with one seed (what was left of the session): B with --seeds 1
+$P experiments/noise_sweep.py ${B/--seeds 2/--seeds 1} --cqnas_k 4 --reuse_from $O/main_comparison --out $O/noise_sweep
