@@ -41,6 +41,8 @@ os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
 
 import numpy as np  # noqa: E402
 
+from cqnas_lerobot.train.run_log import read_jsonl  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CACHE = ROOT / "outputs" / "experiments" / "datasets"
 DEFAULT_TASKS = ["drawer-open-v3", "push-v3", "pick-place-v3"]
@@ -213,13 +215,6 @@ def write_text(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
-
-
-def read_jsonl(path: Path) -> list[dict]:
-    path = Path(path)
-    if not path.exists():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
 # -------------------------------------------------------------------------------------- launching
@@ -408,6 +403,12 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
     return results
 
 
+def run_records(folder: Path):
+    """(path, record) of every run JSON under an experiment's <out>/runs/."""
+    for path in sorted(Path(folder).glob("runs/*/*/*/seed*.json")):
+        yield path, json.loads(path.read_text())
+
+
 def find_reusable(args, run: Run, run_dir: Path) -> tuple[Path, dict] | None:
     """A finished cqnas-train run in a --reuse_from folder with the same training command as `run`
     (up to --output_dir and flags that only restate a default), e.g. the main comparison's CQN-AS K=4 is
@@ -417,8 +418,7 @@ def find_reusable(args, run: Run, run_dir: Path) -> tuple[Path, dict] | None:
     if getattr(args, "_reuse_index", None) is None:
         args._reuse_index = {}
         for folder in args.reuse_from:
-            for path in sorted(Path(folder).glob("runs/*/*/*/seed*.json")):
-                record = json.loads(path.read_text())
+            for path, record in run_records(folder):
                 tokens = shlex.split(record.get("command") or "")
                 if tokens[:1] == ["cqnas-train"] and record.get("wall_s") is not None:
                     args._reuse_index.setdefault(_signature(tokens[1:]), (path, record))
@@ -828,42 +828,32 @@ def write_report(args, name: str, script: str, title: str, results: list[dict], 
 
 def plot_bars(rows: list[dict], path: Path, title: str, group_key: str = "setting", ylabel="success rate"):
     """Grouped bars of IQM final success with 95% CI whiskers (offline IQM as a black diamond)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     groups = list(dict.fromkeys(r[group_key] for r in rows))
     labels = list(dict.fromkeys(r["label"] for r in rows))
     width = 0.8 / max(1, len(labels))
-    fig, ax = plt.subplots(figsize=(max(5.0, 1.2 + 1.6 * len(groups) * max(1, len(labels)) * 0.5), 3.6))
-    for j, label in enumerate(labels):
-        xs, ys, lo, hi, off = [], [], [], [], []
-        for g_i, g in enumerate(groups):
-            r = next((r for r in rows if r[group_key] == g and r["label"] == label), None)
-            if r is None:
-                continue
-            xs.append(g_i - 0.4 + width * (j + 0.5))
-            ys.append(np.nan_to_num(r["iqm_final"]))
-            lo.append(max(0.0, ys[-1] - np.nan_to_num(r["final_ci"][0], nan=ys[-1])))
-            hi.append(max(0.0, np.nan_to_num(r["final_ci"][1], nan=ys[-1]) - ys[-1]))
-            off.append(r["iqm_offline"])
-        ax.bar(xs, ys, width * 0.9, yerr=[lo, hi], capsize=3, label=label, ecolor="0.3")
-        off = [np.nan if o is None else o for o in off]
-        ax.scatter(
-            xs, off, marker="D", s=16, color="black", zorder=3, label="offline IQM" if j == 0 else None
-        )
-    ax.set_xticks(range(len(groups)), groups)
-    ax.set_ylim(0, 1.05)
-    ax.set_ylabel(f"IQM {ylabel}")
-    ax.set_title(title + "  (bars: final IQM, 95% CI)", fontsize=9)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    os.replace(tmp, path)
+    fig_width = max(5.0, 1.2 + 1.6 * len(groups) * max(1, len(labels)) * 0.5)
+    with figure(path, size=(fig_width, 3.6)) as (_, [ax]):
+        for j, label in enumerate(labels):
+            xs, ys, lo, hi, off = [], [], [], [], []
+            for g_i, g in enumerate(groups):
+                r = next((r for r in rows if r[group_key] == g and r["label"] == label), None)
+                if r is None:
+                    continue
+                xs.append(g_i - 0.4 + width * (j + 0.5))
+                ys.append(np.nan_to_num(r["iqm_final"]))
+                lo.append(max(0.0, ys[-1] - np.nan_to_num(r["final_ci"][0], nan=ys[-1])))
+                hi.append(max(0.0, np.nan_to_num(r["final_ci"][1], nan=ys[-1]) - ys[-1]))
+                off.append(r["iqm_offline"])
+            ax.bar(xs, ys, width * 0.9, yerr=[lo, hi], capsize=3, label=label, ecolor="0.3")
+            off = [np.nan if o is None else o for o in off]
+            ax.scatter(
+                xs, off, marker="D", s=16, color="black", zorder=3, label="offline IQM" if j == 0 else None
+            )
+        ax.set_xticks(range(len(groups)), groups)
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel(f"IQM {ylabel}")
+        ax.set_title(title + "  (bars: final IQM, 95% CI)", fontsize=9)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
 
 
 @contextlib.contextmanager

@@ -64,8 +64,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     if args.results_from:
         results = []
         for folder in args.results_from:
-            for path in sorted(Path(folder).glob("runs/*/*/*/seed*.json")):
-                r = json.loads(path.read_text())
+            for _, r in common.run_records(folder):
                 if r["method"] in {m.name for m in methods} and r.get("wall_s") is not None:
                     results.append(r)
         order = [m.name for m in methods]

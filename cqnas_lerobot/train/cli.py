@@ -173,15 +173,17 @@ class Trainer:
         self.online_phase()
         return self.finish()
 
-    def _maybe(self, counter: int, phase: str, end: int) -> None:
-        """Periodic evaluation and checkpoint; at the phase end the final ones run instead."""
-        cfg = self.cfg
-        if counter == end:
-            return
+    def _maybe(self, counter: int, phase: str, end: int) -> dict | None:
+        """Periodic evaluation (its row is returned) and checkpoint; at the phase end the final ones run
+        instead."""
+        cfg, row = self.cfg, None
+        if counter >= end:
+            return None
         if cfg.eval_freq and counter % cfg.eval_freq == 0:
-            self.evaluate(phase)
+            row = self.evaluate(phase)
         if cfg.save_freq and counter % cfg.save_freq == 0:
             self.save()
+        return row
 
     def _phase_done(self, phase: str) -> bool:
         return any(e["phase"] == phase and e.get("final") for e in self.state["evals"])
@@ -248,10 +250,8 @@ class Trainer:
                     sps=f"{sps:.1f}", eval_success=f"{last_success:.2f}", episodes=s["online_episodes"]
                 )
             for step in range(s["env_step"] - n + 1, s["env_step"] + 1):
-                if cfg.eval_freq and step % cfg.eval_freq == 0 and step < cfg.online_steps:
-                    last_success = self.evaluate("online")["success_rate"]
-                if cfg.save_freq and step % cfg.save_freq == 0 and step < cfg.online_steps:
-                    self.save()
+                if (row := self._maybe(step, "online", cfg.online_steps)) is not None:
+                    last_success = row["success_rate"]
         bar.close()
         row = self.evaluate("online", final=True)
         row["final"] = True
