@@ -6,6 +6,12 @@ Data path: LeRobot dataset -> EpisodeBuffer (+ online EpisodeBuffer) -> ReplayMi
 -> preprocessor (normalise) -> CQNASPolicy.forward -> AdamW -> policy.update() (target critic).
 Acting: env obs -> preprocess_observation -> preprocessor -> select_action (temporal ensemble, noise)
 -> postprocessor (un-scale) -> env.
+
+Several GPUs, as lerobot-train does it: `accelerate launch --multi_gpu --num_processes=N $(which cqnas-train) ...`.
+The offline phase is data-parallel (DDP: every process samples its own batch, gradients are averaged, so the
+effective batch is N x batch_size); evaluation, checkpoints and logs come from the main process only. The
+online phase is one actor loop (its envs are the parallel part, `--n_envs`, `--async_envs`), so it runs on the
+main process and the others stop after the offline checkpoint.
 """
 
 from __future__ import annotations
@@ -18,9 +24,12 @@ from pathlib import Path
 import draccus
 import numpy as np
 import torch
+from accelerate import Accelerator
+from accelerate.utils import DistributedDataParallelKwargs
 from lerobot.configs import FeatureType, PolicyFeature, parser
 from lerobot.policies.factory import make_pre_post_processors
 from lerobot.utils.random_utils import set_seed
+from lerobot.utils.utils import init_logging
 from tqdm import tqdm
 
 from cqnas_lerobot.batch_layout import ACTION, DEMO, OBS_STATE
@@ -64,12 +73,25 @@ class Trainer:
     def __init__(self, cfg: CQNASTrainConfig):
         self.cfg = cfg
         self.run_dir = Path(cfg.output_dir)
-        self.data = load_dataset(cfg.dataset)
         pcfg = cfg.policy
+        # As lerobot-train: accelerate picks the device (cuda:<local rank> under a multi-GPU launch), CPU when
+        # the policy asks for it; unused parameters are allowed (e.g. no demo in a batch). The policy runs its
+        # own bf16 autocast (policy.use_bf16_autocast), so accelerate's mixed precision stays off.
+        self.accelerator = Accelerator(
+            step_scheduler_with_optimizer=False,
+            kwargs_handlers=[DistributedDataParallelKwargs(find_unused_parameters=True)],
+            cpu=pcfg.device == "cpu",
+        )
+        self.is_main = self.accelerator.is_main_process
+        init_logging(
+            accelerator=self.accelerator
+        )  # INFO on the main process's console (lerobot-train's setup)
+        with self.accelerator.main_process_first():  # a hub dataset is downloaded once, then read by all
+            self.data = load_dataset(cfg.dataset)
         if not pcfg.input_features:
             pcfg.input_features, pcfg.output_features = dataset_features(self.data)
         check_env_matches_dataset(cfg.env, pcfg.input_features)
-        self.device = torch.device(pcfg.device or "cpu")
+        self.device = self.accelerator.device
         # The policy's processor owns normalisation (and the action margin), as under lerobot-train.
         stats = policy_stats(self.data, action_margin=0.0)
         if pcfg.pretrained_path:
@@ -82,23 +104,35 @@ class Trainer:
         self.actor = Actor(self.policy, self.pre, self.post)
         self.optimizer = pcfg.get_optimizer_preset().build(self.policy.get_optim_params())
         self.grad_clip = pcfg.get_optimizer_preset().grad_clip_norm
+        # `model` is what the update calls: the DDP wrapper in a multi-process offline phase, else the policy.
+        self.model, self.optimizer = self.accelerator.prepare(self.policy, self.optimizer)
+        self.data_parallel = self.accelerator.num_processes > 1
 
         offline = self.data.to_buffer(pcfg.frame_stack, pcfg.action_sequence, pcfg.horizon)
         self.replay = ReplayMixer(offline, empty_like(offline))
         self.rng = np.random.default_rng(cfg.seed)
         self.state = {"update": 0, "env_step": 0, "online_episodes": 0, "online_successes": 0, "evals": []}
+        self._own_random_streams()
         self.envs = None
+
+    def _own_random_streams(self) -> None:
+        """Each process draws its own batches and augmentations; process 0 keeps the single-process streams
+        (and, after a resume, the checkpoint's)."""
+        if rank := self.accelerator.process_index:
+            salt = [self.cfg.seed, rank, self.state["update"]]
+            self.rng = np.random.default_rng(salt)
+            torch.manual_seed(int(np.random.SeedSequence(salt).generate_state(1)[0]))
 
     # ------------------------------------------------------------------------------------------ one step
     def update(self) -> dict:
         raw = self.replay.sample(self.cfg.batch_size, self.rng)
         batch = self.pre(raw)
         batch[DEMO] = raw[DEMO].to(self.device)  # LeRobot's converters keep only known keys
-        loss, info = self.policy.forward(batch)
+        loss, info = self.model(batch)  # CQNASPolicy.forward (through DDP: gradients averaged over processes)
         self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        self.accelerator.backward(loss)
         if self.grad_clip:
-            torch.nn.utils.clip_grad_norm_(self.policy.get_optim_params(), self.grad_clip)
+            self.accelerator.clip_grad_norm_(self.policy.get_optim_params(), self.grad_clip)
         self.optimizer.step()
         self.policy.update()  # Polyak target critic
         self.state["update"] += 1
@@ -157,21 +191,44 @@ class Trainer:
         self.state = train_state["state"]
         self.replay.online = buffer_from_arrays(self.replay.offline, arrays)
         self.replay.buffers = (self.replay.offline, self.replay.online)
+        self._own_random_streams()
 
     # ----------------------------------------------------------------------------------------- the run
     def run(self) -> dict:
         cfg, s = self.cfg, self.state
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        with open(self.run_dir / TRAIN_CONFIG_NAME, "w") as f, draccus.config_type("json"):
-            draccus.dump(cfg, f, indent=2)
-        self.log = RunLog(self.run_dir, draccus.encode(cfg), cfg.tensorboard, cfg.wandb, cfg.wandb_project)
+        if self.is_main:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            with open(self.run_dir / TRAIN_CONFIG_NAME, "w") as f, draccus.config_type("json"):
+                draccus.dump(cfg, f, indent=2)
+            self.log = RunLog(
+                self.run_dir, draccus.encode(cfg), cfg.tensorboard, cfg.wandb, cfg.wandb_project
+            )
+        self.accelerator.wait_for_everyone()  # every process resumes from the same checkpoint
         if cfg.resume and (last := ckpt.latest_checkpoint(self.run_dir)) is not None:
             self.restore(last)
             log.info("resumed from %s at update %d, env step %d", last, s["update"], s["env_step"])
             s = self.state
         self.offline_phase()
+        if self.data_parallel:
+            self.check_replicas_equal()
+            if not self.is_main:
+                return {}
+            self.model, self.data_parallel = (
+                self.policy,
+                False,
+            )  # one actor loop: plain updates, no all-reduce
         self.online_phase()
         return self.finish()
+
+    def check_replicas_equal(self) -> None:
+        """After the data-parallel phase every process must hold the same weights (DDP averages the gradients
+        and starts from process 0's weights); a difference means a process trained on its own."""
+        flat = torch.cat([p.detach().flatten().double() for p in self.policy.get_optim_params()])
+        sums = self.accelerator.gather(torch.stack([flat.sum(), flat.square().sum()]).to(self.device)[None])
+        if not torch.equal(sums, sums[:1].expand_as(sums)):
+            raise RuntimeError(f"the {len(sums)} processes ended the offline phase with different weights")
+        if self.is_main:
+            log.info("offline phase: %d processes, weights identical on all", len(sums))
 
     def _maybe(self, counter: int, phase: str, end: int) -> dict | None:
         """Periodic evaluation (its row is returned) and checkpoint; at the phase end the final ones run
@@ -179,10 +236,15 @@ class Trainer:
         cfg, row = self.cfg, None
         if counter >= end:
             return None
-        if cfg.eval_freq and counter % cfg.eval_freq == 0:
-            row = self.evaluate(phase)
-        if cfg.save_freq and counter % cfg.save_freq == 0:
-            self.save()
+        due_eval = bool(cfg.eval_freq) and counter % cfg.eval_freq == 0
+        due_save = bool(cfg.save_freq) and counter % cfg.save_freq == 0
+        if self.is_main:
+            if due_eval:
+                row = self.evaluate(phase)
+            if due_save:
+                self.save()
+        if (due_eval or due_save) and self.data_parallel:
+            self.accelerator.wait_for_everyone()  # the other processes wait for the main one's eval/save
         return row
 
     def _phase_done(self, phase: str) -> bool:
@@ -191,24 +253,27 @@ class Trainer:
     def offline_phase(self) -> None:
         cfg, s = self.cfg, self.state
         if not self._phase_done("offline"):
-            bar = tqdm(total=cfg.offline_steps, initial=s["update"], desc="offline", dynamic_ncols=True)
+            bar = tqdm(total=cfg.offline_steps, initial=s["update"], desc="offline", dynamic_ncols=True,
+                       disable=not self.is_main)  # fmt: skip
             t0, n0 = time.perf_counter(), s["update"]
             while s["update"] < cfg.offline_steps:
                 info = self.update()
                 bar.update(1)
-                if s["update"] % cfg.log_freq == 0:
+                if self.is_main and s["update"] % cfg.log_freq == 0:
                     ups = (s["update"] - n0) / (time.perf_counter() - t0)
-                    self.log.metrics(
-                        {"phase": "offline", "update": s["update"], "updates_per_s": ups, **info}, s["update"]
-                    )
+                    procs = self.accelerator.num_processes  # each samples its own batch (DDP)
+                    self.log.metrics({"phase": "offline", "update": s["update"], "updates_per_s": ups,
+                                      "processes": procs, "samples_per_update": procs * 2 * cfg.batch_size,
+                                      **info}, s["update"])  # fmt: skip
                     bar.set_postfix(loss=f"{info['loss']:.3f}", ups=f"{ups:.1f}")
                 self._maybe(s["update"], "offline", cfg.offline_steps)
             bar.close()
-            row = self.evaluate("offline", final=True)
-            row["final"] = True
-            self.log.evals(s["evals"], s["update"])
-            self.save()
-            log.info("offline phase: success %.2f over %d episodes", row["success_rate"], row["episodes"])
+            if self.is_main:
+                row = self.evaluate("offline", final=True)
+                row["final"] = True
+                self.log.evals(s["evals"], s["update"])
+                self.save()
+                log.info("offline phase: success %.2f over %d episodes", row["success_rate"], row["episodes"])
 
     def online_phase(self) -> None:
         cfg, s = self.cfg, self.state
@@ -316,12 +381,12 @@ class Trainer:
 def train(cfg: CQNASTrainConfig) -> dict:
     """The whole run for a config (the CLI, tests and experiments all come through here)."""
     cfg.validate()
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
     set_seed(cfg.seed)
     summary = Trainer(cfg).run()
-    print(json.dumps(summary, indent=2))
+    if summary:  # the other processes of a multi-GPU launch return an empty summary
+        print(json.dumps(summary, indent=2))
     return summary
 
 

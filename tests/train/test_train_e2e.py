@@ -1,4 +1,6 @@
-"""Real end-to-end cqnas-train runs on reach-v3 (state): offline, online, export, resume after kill -9."""
+"""Real end-to-end cqnas-train runs on reach-v3 (state): offline, online, export, resume after kill -9, and a
+2-process launch (torchrun, gloo on the CPU: the data-parallel offline phase `accelerate launch --multi_gpu` gives
+on several GPUs, then the online phase on the main process)."""
 
 import json
 import os
@@ -190,3 +192,37 @@ def test_state_dicts_equal_after_restore(reach_state_dataset, tmp_path):
         torch.testing.assert_close(state["exp_avg"], opt_b["state"][index]["exp_avg"], rtol=0, atol=0)
     assert second.state == first.state
     assert first.rng.random() == second.rng.random()
+
+
+def test_two_process_offline_phase_then_online_on_main(reach_state_dataset, tmp_path):
+    out, ds = tmp_path / "run", reach_state_dataset
+    cmd = [
+        sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
+        "-m", "cqnas_lerobot.train.cli",
+        f"--dataset.repo_id={ds.repo_id}", f"--dataset.root={ds.root}", "--dataset.camera_keys=[]",
+        "--dataset.success_from=column", "--env.task=reach-v3", "--env.obs_type=state", "--env.episode_length=60",
+        "--policy.type=cqnas", *[f"--policy.{k}={v}" for k, v in TINY_POLICY.items()],
+        f"--output_dir={out}", "--offline_steps=20", "--online_steps=60", "--save_freq=10", "--eval_freq=10",
+        "--batch_size=8", "--eval_episodes=1", "--video_episodes=0", "--log_freq=5",
+    ]  # fmt: skip
+    env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1")
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=400)
+    output = done.stdout + done.stderr
+    assert done.returncode == 0, output[-4000:]
+    assert "2 processes, weights identical on all" in output
+
+    # logs come from the main process only: one row per logged update, each saying 2 x (8 + 8) samples
+    offline = [m for m in read_jsonl(out / "metrics.jsonl") if m["phase"] == "offline"]
+    assert [m["update"] for m in offline] == [5, 10, 15, 20]
+    assert all(m["processes"] == 2 and m["samples_per_update"] == 32 for m in offline)
+    evals = read_jsonl(out / "eval.jsonl")
+    online = [("online", 20 + step) for step in (10, 20, 30, 40, 50, 60)]  # every 10 env steps, utd 1
+    assert [(e["phase"], e["update"]) for e in evals] == [("offline", 10), ("offline", 20), *online]
+
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["updates"] == 80 and summary["online_steps"] == 60
+    checkpoints = sorted(p.name for p in (out / "checkpoints").iterdir() if p.name != "last")
+    assert checkpoints == ["0000010_0000000", "0000020_0000000"] + [
+        f"{20 + step:07d}_{step:07d}" for step in (10, 20, 30, 40, 50, 60)
+    ]  # written once each, by the main process
+    CQNASPolicy.from_pretrained(Path(summary["policy_dir"]))
