@@ -6,11 +6,16 @@
 
 One update = forward (TD target with greedy action at s', online + target critic) + backward + AdamW step
 + Polyak target update, on a random batch in the batch_layout format. Reference numbers from the authors'
-code on the same 2-core CPU: pixel 12.4 s (CQN-AS) / 5.1 s (CQN), state 0.72 s / 12.7 ms, act 14-26 ms.
+code (the issue's, measured on a 2-core CPU of this pool): pixel 12.4 s (CQN-AS) / 5.1 s (CQN), state 0.72 s
+/ 12.7 ms, act 14-26 ms. The CPU model differs between machines of the pool, so every row also shows the
+work (matmul/conv GFLOP per update, counted by torch's FlopCounterMode) against this CPU's matmul peak
+measured in the same run: the share of the peak an update reaches, and the fastest any implementation of
+the same math could be here (work / peak).
 """
 
 import argparse
 import os
+import platform
 import time
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -72,7 +77,10 @@ def make_batch(cfg: CQNASConfig, n: int) -> dict:
     return batch
 
 
-def time_updates(cfg: CQNASConfig, n: int, repeats: int) -> float:
+def time_updates(cfg: CQNASConfig, n: int, repeats: int) -> tuple[float, float]:
+    """(seconds per update, GFLOP per update); the warm-up update is the one whose FLOPs are counted."""
+    from torch.utils.flop_counter import FlopCounterMode
+
     policy = CQNASPolicy(cfg).train()
     opt = cfg.get_optimizer_preset().build(policy.get_optim_params())
     batch = make_batch(cfg, n)
@@ -84,11 +92,33 @@ def time_updates(cfg: CQNASConfig, n: int, repeats: int) -> float:
         opt.step()
         policy.update()
 
-    step()  # warm-up
+    with FlopCounterMode(display=False) as counter:
+        step()  # warm-up
     t = time.perf_counter()
     for _ in range(repeats):
         step()
-    return (time.perf_counter() - t) / repeats
+    return (time.perf_counter() - t) / repeats, counter.get_total_flops() / 1e9
+
+
+def matmul_peak_gflops(repeats: int = 10) -> float:
+    """fp32 GEMM throughput at the critic's shapes (rows x 1024 @ 1024 x 3072, the GRU's input projection)."""
+    a, b = torch.randn(1536, 1024), torch.randn(1024, 3072)
+    for _ in range(3):
+        a @ b
+    t = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    return 2 * 1536 * 1024 * 3072 * repeats / (time.perf_counter() - t) / 1e9
+
+
+def cpu_name() -> str:
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
 
 
 def time_act(cfg: CQNASConfig, repeats: int) -> float:
@@ -121,33 +151,41 @@ def main() -> None:
     parser.add_argument("--bf16", action="store_true", help="also time bfloat16 autocast")
     parser.add_argument("--only-bf16", action="store_true", help="time bfloat16 autocast only")
     parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--no-pixel-paper", action="store_true", help="skip the slowest row (minutes here)")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     precisions = [True] if args.only_bf16 else [False, True] if args.bf16 else [False]
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, device cpu")
-    print("| setting | precision | CQN-AS s/update | updates/s | CQN (K=1) s/update | updates/s | CQN-AS / CQN time "
-          "| authors CQN-AS | speed-up vs authors |")  # fmt: skip
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    peak = matmul_peak_gflops()
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {cpu_name()}, "
+          f"fp32 matmul peak {peak:.1f} GFLOP/s (measured now)")  # fmt: skip
+    print("| setting | precision | CQN-AS s/update | updates/s | GFLOP/update | share of matmul peak "
+          "| floor here (work / peak) | CQN (K=1) s/update | CQN-AS / CQN: time (work) | authors CQN-AS "
+          "| speed-up vs authors |")  # fmt: skip
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, (kw, n, d_s, d_a, cams, size, ref) in SETTINGS.items():
-        if args.quick and ref is not None:
+        if (args.quick and ref is not None) or (args.no_pixel_paper and name.startswith("pixel paper")):
             continue
         for bf16 in precisions:
             cfg = make_config(kw, d_s, d_a, cams, size, use_bf16_autocast=bf16)
-            t_as = time_updates(cfg, n, args.repeats)
+            t_as, work = time_updates(cfg, n, args.repeats)
             cqn = make_config(kw, d_s, d_a, cams, size, use_bf16_autocast=bf16, action_sequence=1)
-            t_cqn = time_updates(cqn, n, args.repeats)
+            t_cqn, work_cqn = time_updates(cqn, n, args.repeats)
             authors = f"{fmt(ref)} (CQN {fmt(AUTHORS_CQN[name])})" if ref else "-"
-            speedup = f"{ref / t_as:.1f}x" if ref else "-"
-            print(f"| {name} | {'bf16' if bf16 else 'fp32'} | {fmt(t_as)} | {1 / t_as:.2f} | {fmt(t_cqn)} | "
-                  f"{1 / t_cqn:.2f} | {t_as / t_cqn:.2f} | {authors} | {speedup} |", flush=True)  # fmt: skip
+            speedup = f"{ref / t_as:.2f}x" if ref else "-"
+            print(f"| {name} | {'bf16' if bf16 else 'fp32'} | {fmt(t_as)} | {1 / t_as:.2f} | {work:.1f} | "
+                  f"{work / t_as / peak:.0%} | {fmt(work / peak)} | {fmt(t_cqn)} | "
+                  f"{t_as / t_cqn:.2f} ({work / work_cqn:.2f}) | {authors} | {speedup} |", flush=True)  # fmt: skip
     print()
     print("| acting (batch 1, temporal ensemble) | precision | select_action |")
     print("| --- | --- | --- |")
+    cpu = dict(frame_stack=1, action_sequence=4, hidden_dim=128, feature_dim=64)  # policies/demo_state.json
     acts = {
         "state paper (obs64 D19 K4 h1024)": (STATE, 64, 19, 0, 84),
         "pixel paper (1x84px S4 K16 h512 D4)": (PIXEL, 8, 4, 1, 84),
+        "state CPU preset (obs39 D4 K4 h128, dueling C51)": (cpu, 39, 4, 0, 84),
+        "pixel CPU preset (1x84px S2 K4 h128, dueling C51)": (dict(cpu, frame_stack=2), 4, 4, 1, 84),
     }
     for name, (kw, d_s, d_a, cams, size) in acts.items():
         for bf16 in precisions:
