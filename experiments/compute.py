@@ -133,12 +133,12 @@ def benchmark(args, m, obs: str) -> dict:
     pixels = obs == "pixels"
     size = int(policy.pop("image_size", 84))
     cfg = make_config(policy, 4 if pixels else STATE_DIM, ACTION_DIM, int(pixels), size)
-    seconds = time_updates(cfg, 2 * batch, args.bench_repeats)
+    seconds, gflop = time_updates(cfg, 2 * batch, args.bench_repeats)
     from cqnas_lerobot.policy import CQNASPolicy
 
     params = sum(p.numel() for p in CQNASPolicy(cfg).get_optim_params())
     return {"obs": obs, "method": m.name, "label": m.label, "batch": 2 * batch, "s_per_update": seconds,
-            "params": params, "config": policy}  # fmt: skip
+            "gflop_per_update": gflop, "params": params, "config": policy}  # fmt: skip
 
 
 def time_act(args, m, obs: str) -> dict:

@@ -124,6 +124,8 @@ def test_compute_from_results(main_out, cache, tmp_path):
     results = check_outputs(out, "compute", 3)
     assert [b["method"] for b in results["bench"]] == ["cqnas_k16", "cqn", "act"]
     assert all(b["s_per_update"] > 0 and b["params"] > 0 for b in results["bench"])
+    work = {b["method"]: b.get("gflop_per_update") for b in results["bench"]}
+    assert work["cqnas_k16"] > 4 * work["cqn"] > 0  # the critic's work grows with K (L x K rows per sample)
 
 
 def test_statistics_helpers():
