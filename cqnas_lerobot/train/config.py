@@ -32,7 +32,7 @@ class CQNASTrainConfig:
     offline_steps: gradient updates on the demonstrations only (BC + Q pretraining).
     online_steps: environment steps of online fine-tuning (summed over the parallel envs).
     batch_size: samples from ALL data per update; as many again come from the demo/success buffer
-        (the paper's 256 + 256).
+        (the paper's 256 + 256). Per process under `accelerate launch` / torchrun (offline phase).
     utd_ratio: gradient updates per environment step online (the paper: 1).
     n_envs / async_envs: parallel online envs (gymnasium AsyncVectorEnv when async and n_envs > 1).
     warmup_steps: uniformly random online actions before the policy acts (0: the paper with demos).
