@@ -218,7 +218,7 @@ def write_text(path: Path, text: str) -> None:
 
 
 # -------------------------------------------------------------------------------------- launching
-def _stop_on_sigterm() -> None:
+def stop_on_sigterm() -> None:
     """SIGTERM -> SystemExit, so `finally` blocks stop the child and no tmp file is left as a result."""
     if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
         signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
@@ -365,7 +365,7 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
 
     train_fn(args, run, run_dir) -> dict overrides the default (cqnas-train / ACT) for a script's needs.
     """
-    _stop_on_sigterm()
+    stop_on_sigterm()
     results = []
     for i, run in enumerate(runs):
         path, run_dir = run_paths(args.out, run)
