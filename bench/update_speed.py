@@ -1,4 +1,4 @@
-"""Update and acting speed of CQN-AS (and CQN = CQN-AS with K = 1) on this machine.
+"""Update and acting speed of CQN-AS and of the CQN baseline (critic="cqn": no GRU, K = 1) on this machine.
 
     python bench/update_speed.py            # paper-size pixel + state configs, small configs, acting latency
     python bench/update_speed.py --quick    # small configs and acting only (about a minute)
@@ -161,7 +161,7 @@ def main() -> None:
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {cpu_name()}, "
           f"fp32 matmul peak {peak:.1f} GFLOP/s (measured now)")  # fmt: skip
     print("| setting | precision | CQN-AS s/update | updates/s | GFLOP/update | share of matmul peak "
-          "| floor here (work / peak) | CQN (K=1) s/update | CQN-AS / CQN: time (work) | authors CQN-AS "
+          "| floor here (work / peak) | CQN s/update | CQN-AS / CQN: time (work) | authors CQN-AS "
           "| speed-up vs authors |")  # fmt: skip
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, (kw, n, d_s, d_a, cams, size, ref) in SETTINGS.items():
@@ -170,7 +170,9 @@ def main() -> None:
         for bf16 in precisions:
             cfg = make_config(kw, d_s, d_a, cams, size, use_bf16_autocast=bf16)
             t_as, work = time_updates(cfg, n, args.repeats)
-            cqn = make_config(kw, d_s, d_a, cams, size, use_bf16_autocast=bf16, action_sequence=1)
+            cqn = make_config(
+                kw, d_s, d_a, cams, size, use_bf16_autocast=bf16, action_sequence=1, critic="cqn"
+            )
             t_cqn, work_cqn = time_updates(cqn, n, args.repeats)
             authors = f"{fmt(ref)} (CQN {fmt(AUTHORS_CQN[name])})" if ref else "-"
             speedup = f"{ref / t_as:.2f}x" if ref else "-"

@@ -16,11 +16,18 @@ for the chunked backup), an item for time t holds (T = S + H observation slots):
     next.reward                     float32 [H]             r_t .. r_{t+H-1}
     next.reward_is_pad              bool [H]
     demo                            bool []                 optional: sample is from a successful (demo) episode
+    terminal                        bool []                 optional: its episode ended by termination (not
+                                                            a time limit); absent: demo episodes terminated
     episode_index                   int64 []
 
 Slots 0..S-1 are the stacked observation at t; slots H..H+S-1 are the stacked observation at t+H.
-Frames before the episode start repeat the first frame (LeRobot's padding); the bootstrap is cut
-(discount 0) when the frame t+H lies past the episode end, i.e. observation.state_is_pad[S-1+H].
+Frames before the episode start repeat the first frame (LeRobot's padding), frames past the end repeat the
+last available observation. When the frame t+H lies past the end (observation.state_is_pad[S-1+H]): a
+terminated episode gets no bootstrap (discount 0); a truncated one bootstraps from its last available
+observation o_{t+m} (m = the unpadded slots after t, at most H) with gamma^m and the first m rewards, as the
+authors bootstrap through time limits. A LeRobot dataset stores no observation after the last action, so
+there the last frame of a truncated episode has no target (m = 0); online episodes store their final
+observation (cqnas_lerobot.data.sampler).
 """
 
 OBS_STATE = "observation.state"
@@ -31,6 +38,7 @@ REWARD = "next.reward"
 DONE = "next.done"
 SUCCESS = "next.success"
 DEMO = "demo"
+TERMINAL = "terminal"
 PAD_SUFFIX = "_is_pad"
 
 

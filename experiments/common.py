@@ -506,6 +506,7 @@ def read_cqnas_run(run_dir: Path) -> dict:
     metrics = read_jsonl(run_dir / "metrics.jsonl")
     offline = [m for m in metrics if m.get("phase") == "offline" and "updates_per_s" in m]
     online = [m for m in metrics if m.get("phase") == "online" and "env_steps_per_s" in m]
+    losses = [m for m in metrics if "td_loss" in m]
     return {
         "offline_success": summary["offline_success"],
         "final_success": summary["final_success"],
@@ -518,6 +519,9 @@ def read_cqnas_run(run_dir: Path) -> dict:
         "updates_per_s": offline[-1]["updates_per_s"] if offline else None,
         "online_env_steps_per_s": online[-1]["env_steps_per_s"] if online else None,
         "curve": [{k: e[k] for k in ("phase", "update", "env_step", "success_rate")} for e in evals],
+        "td_loss_first": losses[0]["td_loss"] if losses else None,
+        "td_loss_last": losses[-1]["td_loss"] if losses else None,
+        "q_mean_last": losses[-1].get("q_mean") if losses else None,
         "final_successes": next((e["successes"] for e in reversed(evals) if e.get("final")), None),
         "run_dir": str(run_dir),
         "policy_dir": summary["policy_dir"],

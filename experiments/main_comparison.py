@@ -1,5 +1,6 @@
-"""Main comparison on the noisy Meta-World suite: CQN-AS (K=16, K=4) vs CQN (K=1) vs behaviour cloning with
-LeRobot's ACT, same datasets, same budget, same held-out evaluation seeds.
+"""Main comparison on the noisy Meta-World suite: CQN-AS (K=16, K=4) vs the CQN baseline (the authors' CQN
+critic: no GRU) vs the CQN-AS K=1 ablation (the action-sequence critic with one step) vs behaviour cloning
+with LeRobot's ACT, same datasets, same budget, same held-out evaluation seeds.
 
     .venv/bin/python experiments/main_comparison.py --seeds 5 --out outputs/experiments/main_comparison
     .venv/bin/python experiments/main_comparison.py --seeds 2 --offline_steps 200 --online_steps 300 \
@@ -35,7 +36,8 @@ DATASET_EPISODES = 20
 METHODS = [
     Method("cqnas_k16", "CQN-AS K=16", overrides={"policy.action_sequence": 16}),
     Method("cqnas_k4", "CQN-AS K=4", overrides={"policy.action_sequence": 4}),
-    Method("cqn", "CQN (K=1)", overrides={"policy.action_sequence": 1}),
+    Method("cqn", "CQN", overrides={"policy.action_sequence": 1, "policy.critic": "cqn"}),  # the baseline
+    Method("cqnas_k1", "CQN-AS K=1 (no action sequence)", overrides={"policy.action_sequence": 1}),
     Method("act", "ACT (BC, LeRobot)", kind="act"),
 ]
 # LeRobot's ACT, CPU-sized (defaults: dim 512, ff 3200, 4+4 layers, 40M parameters: ~6 s/update here),

@@ -1,4 +1,4 @@
-"""Noise sweep: CQN-AS vs CQN (K=1) on clean / noisy / very_noisy demonstrations, and the gap between them
+"""Noise sweep: CQN-AS vs the CQN baseline (the authors' CQN critic) on clean / noisy / very_noisy demonstrations, and the gap between them
 as the operator noise grows (IQM(CQN-AS) - IQM(CQN) with a 95% stratified bootstrap CI).
 
     .venv/bin/python experiments/noise_sweep.py --seeds 5 --out outputs/experiments/noise_sweep
@@ -32,7 +32,7 @@ DATASET_EPISODES = 20
 def methods(k: int) -> list[Method]:
     return [
         Method(f"cqnas_k{k}", f"CQN-AS K={k}", overrides={"policy.action_sequence": k}),
-        Method("cqn", "CQN (K=1)", overrides={"policy.action_sequence": 1}),
+        Method("cqn", "CQN", overrides={"policy.action_sequence": 1, "policy.critic": "cqn"}),
     ]
 
 

@@ -9,6 +9,15 @@ True where the unclamped index lies outside the episode.
 
 The online replay buffer reuses it: `append_episode(...)` for finished episodes, `set_demo(...)` to
 relabel a successful online episode as a demo, `sample(batch_size, rng, demo_only=...)`.
+
+Episode ends. An episode that was cut by a time limit (truncated, not terminated) may carry the observation
+after its last action (`final_frame`, online episodes do): it is stored as one extra observation row, so
+observation windows reach one frame further than action / reward windows and the critic bootstraps through
+the cut (as the authors do: discount = 1 - terminated). Every item says whether its episode ended by
+termination (`terminal`, from the episode's last `dones` entry).
+
+Sampling (`sampling=`): "frames" draws frames uniformly; "episodes" draws an episode uniformly, then a frame
+in it (the authors' replay: short, usually successful, episodes weigh more).
 """
 
 from __future__ import annotations
@@ -24,12 +33,14 @@ from cqnas_lerobot.batch_layout import (
     OBS_STATE,
     PAD_SUFFIX,
     REWARD,
+    TERMINAL,
     action_delta_indices,
     observation_delta_indices,
     reward_delta_indices,
 )
 
 EPISODE_INDEX = "episode_index"
+SAMPLINGS = ("frames", "episodes")
 
 
 def _grow(arr: np.ndarray, capacity: int) -> np.ndarray:
@@ -76,7 +87,7 @@ class EpisodeBuffer:
         self.reward_offsets = np.asarray(reward_delta_indices(horizon), dtype=np.int64)
 
         capacity = max(int(capacity), 1)
-        self._n = 0  # frames stored
+        self._n = 0  # rows stored: every frame, plus one final observation per episode that carries one
         self._states = np.zeros((capacity, state_dim), np.float32) if state_dim is not None else None
         self._actions = np.zeros((capacity, action_dim), np.float32)
         self._rewards = np.zeros((capacity,), np.float32)
@@ -84,13 +95,16 @@ class EpisodeBuffer:
         self._images = {k: np.zeros((capacity, *s), np.uint8) for k, s in (image_shapes or {}).items()}
         self._frame_episode = np.zeros((capacity,), np.int64)  # internal episode id of each frame
         self._frame_start = np.zeros((capacity,), np.int64)  # first frame of the frame's episode
-        self._frame_end = np.zeros((capacity,), np.int64)  # one past its last frame
+        self._frame_end = np.zeros((capacity,), np.int64)  # one past its last frame (actions, rewards)
+        self._frame_obs_end = np.zeros((capacity,), np.int64)  # one past its last observation
         # per episode (internal id = position in these lists)
         self._ep_start: list[int] = []
-        self._ep_length: list[int] = []
+        self._ep_length: list[int] = []  # transitions (actions); + 1 observation row when _ep_final
+        self._ep_final: list[bool] = []  # a final observation (after the last action) is stored
         self._ep_index: list[int] = []  # the episode_index reported in batches
         self._ep_demo: list[bool] = []
         self._demo_frames: np.ndarray | None = None  # cached flat indices of demo frames
+        self._frames: np.ndarray | None = None  # cached flat indices of all frames (not final observations)
 
     # ── construction ──────────────────────────────────────────────────
     @classmethod
@@ -108,13 +122,20 @@ class EpisodeBuffer:
         states: np.ndarray | None = None,
         images: Mapping[str, np.ndarray] | None = None,
         dones: np.ndarray | None = None,
+        final_frame: np.ndarray | None = None,
         state_key: str = OBS_STATE,
     ) -> EpisodeBuffer:
-        """Adopt already concatenated arrays without copying them (the decoded frame cache stays one copy)."""
+        """Adopt already concatenated arrays without copying them (the decoded frame cache stays one copy).
+
+        final_frame [E] bool: episode e's rows hold one more observation (its final one) after its
+        episode_lengths[e] frames; the action / reward / done values of that row are not read.
+        """
         lengths = np.asarray(episode_lengths, dtype=np.int64)
-        n = int(lengths.sum())
+        final = np.zeros(len(lengths), bool) if final_frame is None else np.asarray(final_frame, bool)
+        rows = lengths + final
+        n = int(rows.sum())
         if len(actions) != n or len(rewards) != n or (states is not None and len(states) != n):
-            raise ValueError(f"arrays have {len(actions)} frames but episode_lengths sum to {n}")
+            raise ValueError(f"arrays have {len(actions)} rows but the episodes need {n}")
         images = dict(images or {})
         buf = cls(
             frame_stack,
@@ -134,12 +155,14 @@ class EpisodeBuffer:
             if v.dtype != np.uint8 or v.ndim != 4 or len(v) != n:
                 raise ValueError(f"images['{k}'] must be uint8 [{n}, 3, h, w], got {v.dtype} {v.shape}")
         buf._images = {k: np.ascontiguousarray(v) for k, v in images.items()}
-        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
-        buf._frame_episode = np.repeat(np.arange(len(lengths), dtype=np.int64), lengths)
-        buf._frame_start = np.repeat(starts, lengths)
-        buf._frame_end = np.repeat(starts + lengths, lengths)
+        starts = np.concatenate([[0], np.cumsum(rows)[:-1]]).astype(np.int64)
+        buf._frame_episode = np.repeat(np.arange(len(lengths), dtype=np.int64), rows)
+        buf._frame_start = np.repeat(starts, rows)
+        buf._frame_end = np.repeat(starts + lengths, rows)
+        buf._frame_obs_end = np.repeat(starts + rows, rows)
         buf._ep_start = starts.tolist()
         buf._ep_length = lengths.tolist()
+        buf._ep_final = final.tolist()
         idx = np.arange(len(lengths)) if episode_index is None else np.asarray(episode_index)
         buf._ep_index = [int(i) for i in idx]
         buf._ep_demo = [bool(d) for d in np.asarray(demo)]
@@ -151,7 +174,8 @@ class EpisodeBuffer:
         if needed <= cap:
             return
         cap = max(needed, 2 * cap)
-        for name in ("_actions", "_rewards", "_dones", "_frame_episode", "_frame_start", "_frame_end"):
+        for name in ("_actions", "_rewards", "_dones", "_frame_episode", "_frame_start", "_frame_end",
+                     "_frame_obs_end"):  # fmt: skip
             setattr(self, name, _grow(getattr(self, name)[: self._n], cap))
         if self._states is not None:
             self._states = _grow(self._states[: self._n], cap)
@@ -166,14 +190,30 @@ class EpisodeBuffer:
         demo: bool = False,
         dones: np.ndarray | None = None,
         episode_index: int | None = None,
+        final_frame: Mapping[str, np.ndarray] | None = None,
     ) -> int:
         """Append one finished episode of L frames: actions [L, A], rewards [L] (r_t after a_t), states
-        [L, D], images {key: uint8 [L, 3, h, w]}, demo flag. Returns the internal episode id."""
+        [L, D], images {key: uint8 [L, 3, h, w]}, demo flag, dones [L] (True at the last frame when the
+        episode terminated). final_frame: the observation after the last action ({state key / camera key:
+        one frame}), for an episode cut by a time limit. Returns the internal episode id."""
         actions = np.asarray(actions, dtype=np.float32)
         length = len(actions)
+        if final_frame is not None:  # one more observation row: state / images get it, the rest is unused
+            states = None if states is None else np.concatenate([np.asarray(states, np.float32).reshape(length, -1),
+                                                                 np.asarray(final_frame[self.state_key], np.float32).reshape(1, -1)])  # fmt: skip
+            images = {
+                k: np.concatenate([np.asarray(v), np.asarray(final_frame[k])[None]])
+                for k, v in (images or {}).items()
+            }
+            actions = np.concatenate([actions, np.zeros_like(actions[:1])])
+            rewards = np.append(np.asarray(rewards, np.float32).reshape(length), 0.0)
+            dones = np.append(
+                np.zeros(length, bool) if dones is None else np.asarray(dones, bool).reshape(length), False
+            )
+        rows = len(actions)
         if length < 1:
             raise ValueError("append_episode: an episode needs at least one frame")
-        rewards = np.asarray(rewards, dtype=np.float32).reshape(length)
+        rewards = np.asarray(rewards, dtype=np.float32).reshape(rows)
         if (states is None) != (self._states is None):
             raise ValueError(
                 f"append_episode: this buffer {'needs' if self._states is not None else 'has no'} states"
@@ -183,30 +223,33 @@ class EpisodeBuffer:
             raise ValueError(
                 f"append_episode: images keys {sorted(images)} != buffer cameras {sorted(self._images)}"
             )
-        start, end = self._n, self._n + length
+        start, end = self._n, self._n + rows
         self._ensure_capacity(end)
         self._actions[start:end] = actions
         self._rewards[start:end] = rewards
-        self._dones[start:end] = False if dones is None else np.asarray(dones, dtype=bool).reshape(length)
+        self._dones[start:end] = False if dones is None else np.asarray(dones, dtype=bool).reshape(rows)
         if states is not None:
-            self._states[start:end] = np.asarray(states, dtype=np.float32).reshape(length, -1)
+            self._states[start:end] = np.asarray(states, dtype=np.float32).reshape(rows, -1)
         for k, v in images.items():
             v = np.asarray(v)
-            if v.dtype != np.uint8 or v.shape[1:] != self._images[k].shape[1:] or len(v) != length:
+            if v.dtype != np.uint8 or v.shape[1:] != self._images[k].shape[1:] or len(v) != rows:
                 raise ValueError(
-                    f"append_episode: images['{k}'] must be uint8 [{length}, {', '.join(map(str, self._images[k].shape[1:]))}], "
+                    f"append_episode: images['{k}'] must be uint8 [{rows}, {', '.join(map(str, self._images[k].shape[1:]))}], "
                     f"got {v.dtype} {v.shape}"
                 )
             self._images[k][start:end] = v
         ep = len(self._ep_start)
         self._frame_episode[start:end] = ep
         self._frame_start[start:end] = start
-        self._frame_end[start:end] = end
+        self._frame_end[start:end] = start + length
+        self._frame_obs_end[start:end] = end
         self._ep_start.append(start)
         self._ep_length.append(length)
+        self._ep_final.append(final_frame is not None)
         self._ep_index.append(ep if episode_index is None else int(episode_index))
         self._ep_demo.append(bool(demo))
         self._n = end
+        self._frames = None
         if demo:
             self._demo_frames = None
         return ep
@@ -219,7 +262,8 @@ class EpisodeBuffer:
     # ── sizes ─────────────────────────────────────────────────────────
     @property
     def num_frames(self) -> int:
-        return self._n
+        """Frames (transitions) stored; final observations are not counted."""
+        return int(sum(self._ep_length))
 
     @property
     def num_episodes(self) -> int:
@@ -233,15 +277,22 @@ class EpisodeBuffer:
     def demo_frames(self) -> np.ndarray:
         """Flat indices of all frames of demo episodes."""
         if self._demo_frames is None:
-            demo_eps = [e for e, d in enumerate(self._ep_demo) if d]
-            self._demo_frames = (
-                np.concatenate(
-                    [np.arange(self._ep_start[e], self._ep_start[e] + self._ep_length[e]) for e in demo_eps]
-                )
-                if demo_eps
-                else np.zeros(0, np.int64)
-            )
+            self._demo_frames = self._frame_indices([e for e, d in enumerate(self._ep_demo) if d])
         return self._demo_frames
+
+    @property
+    def frames(self) -> np.ndarray:
+        """Flat indices of all frames (the rows a sample can start at)."""
+        if self._frames is None:
+            self._frames = (
+                self._frame_indices(range(self.num_episodes)) if self._ep_final and any(self._ep_final)
+                else np.arange(self._n, dtype=np.int64)
+            )  # fmt: skip
+        return self._frames
+
+    def _frame_indices(self, episodes) -> np.ndarray:
+        parts = [np.arange(self._ep_start[e], self._ep_start[e] + self._ep_length[e]) for e in episodes]
+        return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
     @property
     def image_keys(self) -> list[str]:
@@ -249,31 +300,40 @@ class EpisodeBuffer:
 
     # ── sampling ──────────────────────────────────────────────────────
     def sample_indices(
-        self, batch_size: int, rng: np.random.Generator, demo_only: bool = False
+        self, batch_size: int, rng: np.random.Generator, demo_only: bool = False, sampling: str = "frames"
     ) -> np.ndarray:
-        """Uniform frame indices t over all frames (or the frames of demo episodes)."""
-        if demo_only:
-            pool = self.demo_frames
-            if len(pool) == 0:
-                raise RuntimeError("demo_only sampling: the buffer holds no demo (successful) episode")
-            return pool[rng.integers(0, len(pool), size=batch_size)]
-        if self._n == 0:
+        """Frame indices t over all frames (or the frames of demo episodes): uniform over frames, or over
+        episodes then uniform within the episode (`sampling="episodes"`)."""
+        if demo_only and self.num_demo_episodes == 0:
+            raise RuntimeError("demo_only sampling: the buffer holds no demo (successful) episode")
+        if self.num_episodes == 0:
             raise RuntimeError("sampling from an empty EpisodeBuffer")
-        return rng.integers(0, self._n, size=batch_size, dtype=np.int64)
+        if sampling == "episodes":
+            pool = np.flatnonzero(self._ep_demo) if demo_only else np.arange(self.num_episodes)
+            ep = pool[rng.integers(0, len(pool), size=batch_size)]
+            starts, lengths = np.asarray(self._ep_start)[ep], np.asarray(self._ep_length)[ep]
+            return starts + (rng.random(batch_size) * lengths).astype(np.int64)
+        if sampling != "frames":
+            raise ValueError(f"sampling='{sampling}': use one of {SAMPLINGS}")
+        pool = self.demo_frames if demo_only else self.frames
+        return pool[rng.integers(0, len(pool), size=batch_size)]
 
-    def window_indices(self, t: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(clamped flat indices [B, len(offsets)], is_pad [B, len(offsets)]) for frame indices t."""
+    def window_indices(
+        self, t: np.ndarray, offsets: np.ndarray, observations: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(clamped flat indices [B, len(offsets)], is_pad [B, len(offsets)]) for frame indices t; an
+        observation window also reaches a stored final observation."""
         t = np.asarray(t, dtype=np.int64)
         q = t[:, None] + offsets[None, :]
         start = self._frame_start[t][:, None]
-        end = self._frame_end[t][:, None]
+        end = (self._frame_obs_end if observations else self._frame_end)[t][:, None]
         is_pad = (q < start) | (q >= end)
         return np.clip(q, start, end - 1), is_pad
 
     def gather(self, t: np.ndarray) -> dict[str, torch.Tensor]:
         """The batch_layout items for frame indices t [B]."""
         t = np.asarray(t, dtype=np.int64)
-        obs_idx, obs_pad = self.window_indices(t, self.obs_offsets)
+        obs_idx, obs_pad = self.window_indices(t, self.obs_offsets, observations=True)
         act_idx, act_pad = self.window_indices(t, self.action_offsets)
         rew_idx, rew_pad = self.window_indices(t, self.reward_offsets)
         obs_pad_t = torch.from_numpy(obs_pad)
@@ -293,13 +353,14 @@ class EpisodeBuffer:
         batch[REWARD + PAD_SUFFIX] = torch.from_numpy(rew_pad)
         ep = self._frame_episode[t]
         batch[DEMO] = torch.from_numpy(np.asarray(self._ep_demo, dtype=bool)[ep])
+        batch[TERMINAL] = torch.from_numpy(self._dones[self._frame_end[t] - 1])
         batch[EPISODE_INDEX] = torch.from_numpy(np.asarray(self._ep_index, dtype=np.int64)[ep])
         return batch
 
     def sample(
-        self, batch_size: int, rng: np.random.Generator, demo_only: bool = False
+        self, batch_size: int, rng: np.random.Generator, demo_only: bool = False, sampling: str = "frames"
     ) -> dict[str, torch.Tensor]:
-        return self.gather(self.sample_indices(batch_size, rng, demo_only))
+        return self.gather(self.sample_indices(batch_size, rng, demo_only, sampling))
 
     def demo_sampler(self) -> DemoSampler:
         return DemoSampler(self)

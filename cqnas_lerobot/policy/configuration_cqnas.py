@@ -9,6 +9,8 @@ from lerobot.optim import AdamWConfig
 from cqnas_lerobot import batch_layout
 
 BACKUPS = ("one_step", "n_step", "chunked")
+CRITICS = ("action_sequence", "cqn")
+ACTING_CRITICS = ("target", "online")
 EXECUTIONS = ("temporal_ensemble", "open_loop", "first_action")
 
 
@@ -17,7 +19,10 @@ EXECUTIONS = ("temporal_ensemble", "open_loop", "first_action")
 class CQNASConfig(PreTrainedConfig):
     """Configuration for CQNASPolicy. Defaults are the paper's (Seo & Abbeel 2024, BiGym pixel setting).
 
-    With `action_sequence=1` the same code is plain CQN (Seo et al. 2024).
+    Two critics: `critic="action_sequence"` (CQN-AS: per-step MLP + GRU over the K steps) and
+    `critic="cqn"` (the CQN baseline, Seo et al. 2024, as the authors' C2FCriticNetwork: one MLP over
+    features + previous-level action + level one-hot, no GRU, K = 1). `critic="action_sequence"` with
+    `action_sequence=1` is the "no action sequence" ablation of CQN-AS, not CQN: it still runs the GRU.
 
     The parameters you will most likely change: `input_features` / `output_features` (set from the dataset),
     `frame_stack` (4 BiGym, 8 RLBench), `action_sequence` (16 BiGym, 4 RLBench / humanoid), `bc_margin`
@@ -26,7 +31,8 @@ class CQNASConfig(PreTrainedConfig):
 
     Args:
         frame_stack: Observations stacked on channels (images) / concatenated (state), S.
-        action_sequence: Length K of the action sequence the critic evaluates (K = 1: CQN).
+        action_sequence: Length K of the action sequence the critic evaluates (K = 1 with the default
+            critic: the no-action-sequence ablation).
         levels: Coarse-to-fine levels L.
         bins: Bins B per level; the action resolution is 2 / B**L.
         atoms: C51 atoms (used when `use_distributional`).
@@ -46,7 +52,12 @@ class CQNASConfig(PreTrainedConfig):
         bc_lambda: Weight of each demo loss (1.0).
         bc_margin: Margin of the demo margin loss.
         use_margin_loss, use_dominance_loss: Switch the two demo losses (dominance needs C51).
-        critic_target_tau: Polyak rate of the target critic, applied in `update()` after every step.
+        critic: "action_sequence" (CQN-AS) or "cqn" (the CQN baseline; needs action_sequence=1).
+        critic_target_tau: Polyak rate of the target critic, applied in `update()` every
+            `critic_target_update_freq` optimizer steps (tau 1 with freq 100: the paper's state recipe's
+            hard copy every 100 updates).
+        critic_target_update_freq: Optimizer steps between target updates (1: every step, the paper).
+        acting_critic: Critic that acts (explores and evaluates): "target" (the authors' code) or "online".
         optimizer_lr, optimizer_weight_decay, optimizer_grad_clip_norm: AdamW preset (clip 0 = off).
         exploration_std: Gaussian noise on executed (normalised) actions when exploration is switched on.
         execution: How select_action runs sequences: "temporal_ensemble" (paper), "open_loop" (query every
@@ -86,6 +97,9 @@ class CQNASConfig(PreTrainedConfig):
     use_margin_loss: bool = True
     use_dominance_loss: bool = True
     critic_target_tau: float = 0.02
+    critic: str = "action_sequence"
+    critic_target_update_freq: int = 1
+    acting_critic: str = "target"
 
     optimizer_lr: float = 5e-5
     optimizer_weight_decay: float = 0.1
@@ -133,6 +147,19 @@ class CQNASConfig(PreTrainedConfig):
             raise ValueError(f"`backup` must be one of {BACKUPS}, got {self.backup!r}.")
         if self.backup == "n_step" and self.n_step < 1:
             raise ValueError(f"`n_step` must be >= 1 for backup='n_step', got {self.n_step}.")
+        if self.critic not in CRITICS:
+            raise ValueError(f"`critic` must be one of {CRITICS}, got {self.critic!r}.")
+        if self.critic == "cqn" and self.action_sequence != 1:
+            raise ValueError(
+                f"critic='cqn' evaluates single actions: set action_sequence=1 (got {self.action_sequence}), "
+                "or critic='action_sequence' for CQN-AS."
+            )
+        if self.acting_critic not in ACTING_CRITICS:
+            raise ValueError(f"`acting_critic` must be one of {ACTING_CRITICS}, got {self.acting_critic!r}.")
+        if self.critic_target_update_freq < 1:
+            raise ValueError(
+                f"`critic_target_update_freq` must be >= 1, got {self.critic_target_update_freq}."
+            )
         if self.execution not in EXECUTIONS:
             raise ValueError(f"`execution` must be one of {EXECUTIONS}, got {self.execution!r}.")
         if not 0.0 < self.critic_target_tau <= 1.0:

@@ -8,21 +8,35 @@ import torch.nn.functional as F
 from torch import Tensor
 
 
-def nstep_returns(rewards: Tensor, reward_is_pad: Tensor | None, gamma: float) -> Tensor:
-    """sum_i gamma^i r_{t+i} over the H rewards of the window, padded rewards (past the end) count 0. [N]."""
-    horizon = rewards.shape[-1]
-    weights = gamma ** torch.arange(horizon, device=rewards.device, dtype=rewards.dtype)
-    if reward_is_pad is not None:
-        rewards = rewards.masked_fill(reward_is_pad, 0.0)
-    return rewards @ weights
+def bootstrap_targets(
+    rewards: Tensor,
+    reward_is_pad: Tensor | None,
+    next_obs_is_pad: Tensor | None,
+    terminal: Tensor,
+    gamma: float,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """(R [N], discount [N], has_target [N] bool) of the backup target R + discount * Q(o_{t+m}).
 
-
-def bootstrap_discount(next_obs_is_pad: Tensor | None, gamma: float, horizon: int, like: Tensor) -> Tensor:
-    """gamma^H, or 0 where the observation at t+H lies past the episode end (terminal / cut). [N]."""
-    disc = torch.full_like(like, gamma**horizon)
-    if next_obs_is_pad is not None:
-        disc = disc.masked_fill(next_obs_is_pad, 0.0)
-    return disc
+    rewards / reward_is_pad: [N, H] r_t .. r_{t+H-1}; next_obs_is_pad: [N, H] the observation slots
+    t+1 .. t+H (True past the last available observation); terminal: [N] the episode ended by termination.
+    m = available observations after t (at most H). Inside the episode (m = H): the n-step sum, gamma^H.
+    Past a terminal end: the rewards up to the end, discount 0. Past a time-limit cut (truncated): the
+    first m rewards, gamma^m, bootstrapping from o_{t+m}; with m = 0 (no observation after t) no target.
+    """
+    n, horizon = rewards.shape
+    steps = torch.arange(horizon, device=rewards.device)
+    m = (
+        torch.full((n,), horizon, device=rewards.device)
+        if next_obs_is_pad is None
+        else (~next_obs_is_pad).sum(1)
+    )
+    cut = m < horizon
+    truncated = cut & ~terminal.bool()
+    valid = torch.ones_like(rewards, dtype=torch.bool) if reward_is_pad is None else ~reward_is_pad.bool()
+    valid = torch.where(truncated[:, None], steps < m[:, None], valid)
+    returns = (rewards * valid) @ (gamma ** steps.to(rewards.dtype))
+    discount = (gamma ** m.to(rewards.dtype)).masked_fill(cut & terminal.bool(), 0.0)
+    return returns, discount, ~(truncated & (m == 0))
 
 
 def td_cross_entropy(logits: Tensor, target_probs: Tensor) -> Tensor:
@@ -45,15 +59,15 @@ def margin_loss(q: Tensor, demo_idx: Tensor, margin: float) -> Tensor:
 def dominance_loss(logits: Tensor, demo_idx: Tensor) -> Tensor:
     """First-order stochastic dominance of the demo bin's return distribution over every other bin.
 
-    For bins b != demo: sum over atoms of max(0, CDF_demo - CDF_b), averaged over those B - 1 bins.
-    logits [..., B, A], demo_idx [...] -> [...].
+    For bins b != demo: sum over atoms of max(0, CDF_demo - CDF_b); the mean over all B bins (the demo
+    bin's own term is 0), as the authors average. logits [..., B, A], demo_idx [...] -> [...].
     """
     cdf = torch.cumsum(torch.softmax(logits.float(), dim=-1), dim=-1)
     bins, atoms = cdf.shape[-2:]
     cdf_demo = cdf.gather(-2, demo_idx[..., None, None].expand(*demo_idx.shape, 1, atoms))
     per_bin = F.relu(cdf_demo - cdf).sum(-1)
     not_demo = torch.ones_like(per_bin).scatter_(-1, demo_idx.unsqueeze(-1), 0.0)
-    return (per_bin * not_demo).sum(-1) / max(bins - 1, 1)
+    return (per_bin * not_demo).sum(-1) / bins
 
 
 def masked_mean(x: Tensor, weight: Tensor) -> Tensor:

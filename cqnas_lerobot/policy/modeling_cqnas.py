@@ -18,6 +18,8 @@ from cqnas_lerobot.policy.configuration_cqnas import CQNASConfig
 from cqnas_lerobot.policy.networks import ConvEncoder, Critic, random_shift
 from cqnas_lerobot.policy.temporal_ensemble import TemporalEnsembler
 
+ACTING_STATE = ("_history", "_new_episode", "_chunk", "_chunk_step", "_ensembler")
+
 
 class CQNASPolicy(PreTrainedPolicy):
     config_class = CQNASConfig
@@ -38,8 +40,10 @@ class CQNASPolicy(PreTrainedPolicy):
         state_dim = s * sum(config.input_features[k].shape[0] for k in self.state_keys)
         self.atoms = c.atoms if c.use_distributional else 1
         self.critic = Critic(img_dim, state_dim, self.action_dim, c.action_sequence, c.levels, c.bins,
-                             self.atoms, c.feature_dim, c.hidden_dim, c.use_dueling, c.image_mlp_layers)  # fmt: skip
+                             self.atoms, c.feature_dim, c.hidden_dim, c.use_dueling, c.image_mlp_layers,
+                             gru=c.critic == "action_sequence")  # fmt: skip
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self._updates = 0  # optimizer steps seen by update() (target update period)
         self.register_buffer("support", c51.make_support(c.v_min, c.v_max, c.atoms), persistent=False)
         self.register_buffer("level_ids", torch.arange(c.levels), persistent=False)
         # Per-episode demo flags for lerobot-train batches (they carry episode_index, not "demo").
@@ -63,6 +67,14 @@ class CQNASPolicy(PreTrainedPolicy):
         self._chunk_step: Tensor | None = None
         self._ensembler = TemporalEnsembler(self.config.temporal_ensemble_m, self.config.action_sequence)
 
+    def acting_state(self) -> dict:
+        """The running episodes' acting state (frame history, ensemble, open-loop plan), to put back with
+        `restore_acting_state` after an evaluation interrupts them."""
+        return copy.deepcopy({k: v for k, v in vars(self).items() if k in ACTING_STATE})
+
+    def restore_acting_state(self, state: dict) -> None:
+        vars(self).update(state)
+
     def reset_envs(self, mask: Tensor) -> None:
         """reset() for the envs where `mask` [B] is True only (vector envs that autoreset one env)."""
         mask = mask.bool().view(-1)
@@ -71,7 +83,11 @@ class CQNASPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def update(self) -> None:
-        """Polyak update of the target critic; lerobot-train calls it after every optimizer step."""
+        """Polyak update of the target critic every `critic_target_update_freq` optimizer steps;
+        lerobot-train calls it after every optimizer step."""
+        self._updates += 1
+        if self._updates % self.config.critic_target_update_freq:
+            return
         online = [p.data for p in self.critic.parameters()]
         target = [p.data for p in self.critic_target.parameters()]
         torch._foreach_lerp_(target, online, self.config.critic_target_tau)
@@ -101,14 +117,16 @@ class CQNASPolicy(PreTrainedPolicy):
                 t_logits = gather_bins(t_logits, next_idx).float()  # [N, L, K, D, A]
             logits = self.critic(self.critic.embed(img, state), prev, self.level_ids).float()
 
-        with torch.no_grad():
-            returns = losses.nstep_returns(
+        with (
+            torch.no_grad()
+        ):  # episode ends: terminal -> no bootstrap; time limit -> bootstrap (batch_layout)
+            terminal = batch[bl.TERMINAL].bool().view(-1) if bl.TERMINAL in batch else demo.bool()
+            returns, discount, has_target = losses.bootstrap_targets(
                 batch[bl.REWARD].float().view(len(action), -1)[:, :h],
                 batch.get(bl.REWARD + bl.PAD_SUFFIX),
+                self.next_obs_is_pad(batch, slice(s, s + h)),
+                terminal,
                 cfg.gamma,
-            )
-            discount = losses.bootstrap_discount(
-                self.next_obs_is_pad(batch, s - 1 + h), cfg.gamma, h, returns
             )
             r, g = returns.view(-1, 1, 1, 1), discount.view(-1, 1, 1, 1)
             if cfg.use_distributional:
@@ -123,7 +141,7 @@ class CQNASPolicy(PreTrainedPolicy):
         else:
             td = 0.5 * (chosen[..., 0] - target) ** 2
             q = logits[..., 0]
-        critic_loss = losses.masked_mean(td, weight)
+        critic_loss = losses.masked_mean(td, weight * has_target.view(-1, 1, 1, 1))
 
         info = {"td_loss": critic_loss.item(), "demo_fraction": demo.mean().item()}
         loss = cfg.critic_lambda * critic_loss
@@ -183,9 +201,10 @@ class CQNASPolicy(PreTrainedPolicy):
         return action
 
     def _greedy_chunk(self, stacked: dict[str, Tensor]) -> Tensor:
+        critic = self.critic_target if self.config.acting_critic == "target" else self.critic
         with self._autocast():
             img, state = self.observation_features(stacked, slice(0, self.config.frame_stack), augment=False)
-            idx = self.greedy_bins(self.critic, self.critic.embed(img, state))
+            idx = self.greedy_bins(critic, critic.embed(img, state))
         return codec.decode(idx.movedim(1, 0), self.config.bins)
 
     def _stack_observation(self, batch: dict[str, Tensor], push: bool) -> dict[str, Tensor]:
@@ -262,11 +281,12 @@ class CQNASPolicy(PreTrainedPolicy):
             return self.episode_is_demo[ep]
         return torch.ones(n, dtype=torch.bool, device=batch[bl.ACTION].device)
 
-    def next_obs_is_pad(self, batch: dict[str, Tensor], slot: int) -> Tensor | None:
+    def next_obs_is_pad(self, batch: dict[str, Tensor], slots: slice) -> Tensor | None:
+        """is_pad [N, H] of the observation slots t+1 .. t+H (None when the batch carries no masks)."""
         for key in self.state_keys + self.image_keys:
             pad = batch.get(key + bl.PAD_SUFFIX)
             if pad is not None:
-                return pad[:, slot].bool()
+                return pad[:, slots].bool()
         return None
 
     def _autocast(self):

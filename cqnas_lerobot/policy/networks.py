@@ -1,5 +1,8 @@
 """Networks of CQN-AS: per-camera conv encoder, random-shift augmentation, and the action-sequence critic.
 
+The CQN baseline's critic (the authors' bigym_src/cqn.py C2FCriticNetwork) is the same stream without
+the GRU and without the step input: one MLP over [h, previous-level action, one-hot(level)] (`gru=False`).
+
 The critic's first layer takes [h, previous-level action, one-hot(step k), one-hot(level l)]. It is one
 orthogonally initialised Linear, stored split as W_h (applied once per sample), W_a (per step and level)
 and two embedding tables (the one-hot columns): the same function, L*K times cheaper on h.
@@ -59,10 +62,12 @@ class ConvEncoder(nn.Module):
 
 
 class CriticStream(nn.Module):
-    """One stream (value or advantage): features -> per-(k, l) MLP -> GRU over k -> linear head."""
+    """One stream (value or advantage): features -> per-(k, l) MLP -> GRU over k -> linear head.
+
+    gru=False: CQN's stream (K = 1): no GRU, no step one-hot, the MLP output goes to the head."""
 
     def __init__(self, img_dim, state_dim, action_dim, steps, levels, feature_dim, hidden_dim, out_dim,
-                 img_mlp_layers=0):  # fmt: skip
+                 img_mlp_layers=0, gru=True):  # fmt: skip
         super().__init__()
         proj = []
         if img_dim:
@@ -82,21 +87,23 @@ class CriticStream(nn.Module):
         h_dim = sum(proj)
         self.fc_h = nn.Linear(h_dim, hidden_dim, bias=False)
         self.fc_a = nn.Linear(action_dim, hidden_dim, bias=False)
-        self.step_emb = nn.Parameter(torch.zeros(steps, hidden_dim))
+        step_inputs = steps if gru else 0
+        self.step_emb = nn.Parameter(torch.zeros(steps, hidden_dim)) if gru else None
         self.level_emb = nn.Parameter(torch.zeros(levels, hidden_dim))
         self.ln1 = nn.LayerNorm(hidden_dim)
         self.fc2 = nn.Linear(hidden_dim, hidden_dim, bias=False)
         self.ln2 = nn.LayerNorm(hidden_dim)
-        self.gru = nn.GRU(hidden_dim, hidden_dim, batch_first=True)
+        self.gru = nn.GRU(hidden_dim, hidden_dim, batch_first=True) if gru else None
         self.head = nn.Linear(hidden_dim, out_dim)
         self.apply(orthogonal_init)
         # The first layer as one orthogonal Linear over [h, a, one-hot k, one-hot l], then split.
-        w = torch.empty(hidden_dim, h_dim + action_dim + steps + levels)
+        w = torch.empty(hidden_dim, h_dim + action_dim + step_inputs + levels)
         nn.init.orthogonal_(w)
-        w_h, w_a, w_k, w_l = w.split([h_dim, action_dim, steps, levels], dim=1)
+        w_h, w_a, w_k, w_l = w.split([h_dim, action_dim, step_inputs, levels], dim=1)
         self.fc_h.weight.data.copy_(w_h)
         self.fc_a.weight.data.copy_(w_a)
-        self.step_emb.data.copy_(w_k.T)
+        if gru:
+            self.step_emb.data.copy_(w_k.T)
         self.level_emb.data.copy_(w_l.T)
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
@@ -113,10 +120,13 @@ class CriticStream(nn.Module):
     def forward(self, hw: Tensor, prev: Tensor, levels: Tensor) -> Tensor:
         """hw [N, hidden], prev [N, L', K, D], levels [L'] -> head output [N, L', K, out]."""
         n, nl, k, _ = prev.shape
-        x = hw[:, None, None] + self.fc_a(prev) + self.step_emb[:k] + self.level_emb[levels][:, None]
+        x = hw[:, None, None] + self.fc_a(prev) + self.level_emb[levels][:, None]
+        if self.gru is not None:
+            x = x + self.step_emb[:k]
         x = F.silu(self.ln1(x))
         x = F.silu(self.ln2(self.fc2(x)))
-        x, _ = self.gru(x.reshape(n * nl, k, -1))
+        if self.gru is not None:
+            x, _ = self.gru(x.reshape(n * nl, k, -1))
         return self.head(x).view(n, nl, k, -1)
 
 
@@ -124,12 +134,12 @@ class Critic(nn.Module):
     """Action-sequence critic: logits [N, L', K, D, B, A] (A = 1 for the non-distributional variant)."""
 
     def __init__(self, img_dim, state_dim, action_dim, steps, levels, bins, atoms, feature_dim, hidden_dim,
-                 dueling=True, img_mlp_layers=0):  # fmt: skip
+                 dueling=True, img_mlp_layers=0, gru=True):  # fmt: skip
         super().__init__()
         self.action_dim, self.bins, self.atoms, self.dueling = action_dim, bins, atoms, dueling
         args = (img_dim, state_dim, action_dim, steps, levels, feature_dim, hidden_dim)
-        self.advantage = CriticStream(*args, action_dim * bins * atoms, img_mlp_layers)
-        self.value = CriticStream(*args, action_dim * atoms, img_mlp_layers) if dueling else None
+        self.advantage = CriticStream(*args, action_dim * bins * atoms, img_mlp_layers, gru)
+        self.value = CriticStream(*args, action_dim * atoms, img_mlp_layers, gru) if dueling else None
 
     def embed(self, img_feat: Tensor | None, state: Tensor | None) -> list[Tensor]:
         streams = [self.advantage] + ([self.value] if self.dueling else [])

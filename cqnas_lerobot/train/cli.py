@@ -109,7 +109,7 @@ class Trainer:
         self.data_parallel = self.accelerator.num_processes > 1
 
         offline = self.data.to_buffer(pcfg.frame_stack, pcfg.action_sequence, pcfg.horizon)
-        self.replay = ReplayMixer(offline, empty_like(offline))
+        self.replay = ReplayMixer(offline, empty_like(offline), cfg.replay_sampling)
         self.rng = np.random.default_rng(cfg.seed)
         self.state = {"update": 0, "env_step": 0, "online_episodes": 0, "online_successes": 0, "evals": []}
         self._own_random_streams()
@@ -145,6 +145,7 @@ class Trainer:
             self.eval_envs = make_vector_env(cfg.eval_n_envs, cfg.async_envs, **cfg.env.gym_kwargs)
         self.policy.eval()
         video = self.run_dir / "videos" / f"{phase}_final.mp4" if final and cfg.video_episodes else None
+        acting = self.policy.acting_state()
         # Its own torch RNG (the greedy tie-break draws from it): reproducible, and training's stream is kept.
         with torch.random.fork_rng():
             torch.manual_seed(cfg.eval_seed)
@@ -152,7 +153,7 @@ class Trainer:
                 self.actor, self.eval_envs, cfg.eval_episodes, cfg.eval_seed, video, cfg.video_episodes, 30
             )
         self.policy.train()
-        self.policy.reset()
+        self.policy.restore_acting_state(acting)  # the online episodes that the evaluation interrupted go on
         row = {"phase": phase, "update": self.state["update"], "env_step": self.state["env_step"], **result}
         self.state["evals"].append(row)
         self.log.evals(self.state["evals"], self.state["update"])
@@ -337,6 +338,7 @@ class Trainer:
             demo=success,
             dones=np.eye(len(record), dtype=bool)[-1] & success,
             episode_index=100_000_000 + s["online_episodes"],
+            final_frame=record.final_frame,  # truncated episodes: bootstrap through the time limit
         )
         s["online_episodes"] += 1
         s["online_successes"] += int(success)

@@ -15,6 +15,7 @@ from lerobot.configs import parser
 from lerobot.configs.policies import PreTrainedConfig
 
 from cqnas_lerobot.data.dataset_config import DatasetConfig
+from cqnas_lerobot.data.sampler import SAMPLINGS
 from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
 
 TRAIN_CONFIG_NAME = "train_config.json"
@@ -33,7 +34,9 @@ class CQNASTrainConfig:
     online_steps: environment steps of online fine-tuning (summed over the parallel envs).
     batch_size: samples from ALL data per update; as many again come from the demo/success buffer
         (the paper's 256 + 256). Per process under `accelerate launch` / torchrun (offline phase).
-    utd_ratio: gradient updates per environment step online (the paper: 1).
+    utd_ratio: gradient updates per environment step online (the paper: 1; its state recipe: 0.5).
+    replay_sampling: "episodes" (the authors': an episode uniformly, then a frame in it) or "frames"
+        (uniform over frames: long, usually failed, episodes weigh more).
     n_envs / async_envs: parallel online envs (gymnasium AsyncVectorEnv when async and n_envs > 1).
     warmup_steps: uniformly random online actions before the policy acts (0: the paper with demos).
     eval_freq: evaluate every this many updates offline / env steps online (0: only at phase ends).
@@ -57,6 +60,7 @@ class CQNASTrainConfig:
     online_steps: int = 2000
     batch_size: int = 256
     utd_ratio: float = 1.0
+    replay_sampling: str = "episodes"
     n_envs: int = 1
     async_envs: bool = False
     warmup_steps: int = 0
@@ -89,6 +93,8 @@ class CQNASTrainConfig:
                 raise ValueError(f"--{name}={getattr(self, name)} must be >= 0")
         if self.batch_size < 1 or self.n_envs < 1 or self.eval_episodes < 1 or self.utd_ratio <= 0:
             raise ValueError("--batch_size, --n_envs and --eval_episodes must be >= 1 and --utd_ratio > 0")
+        if self.replay_sampling not in SAMPLINGS:
+            raise ValueError(f"--replay_sampling={self.replay_sampling}: use one of {SAMPLINGS}")
         if self.policy.push_to_hub and not self.policy.repo_id:
             raise ValueError(
                 "--policy.push_to_hub=true needs --policy.repo_id=<user/name> (or push_to_hub=false)"

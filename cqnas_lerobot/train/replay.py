@@ -1,8 +1,9 @@
 """Replay for the online phase: the demonstrations and the online episodes, sampled as the paper does.
 
-Each update draws `batch_size` samples from ALL data (demos, failed demos, online episodes, in proportion
-to their frames) and `batch_size` more from the demo/success pool (successful demos and online episodes
-relabelled as demos on success). Both buffers store every frame once (uint8 images) and hand out
+Each update draws `batch_size` samples from ALL data (demos, failed demos, online episodes) and `batch_size`
+more from the demo/success pool (successful demos and online episodes relabelled as demos on success).
+`sampling="frames"`: uniform over the frames of the pool; "episodes" (the authors'): uniform over its
+episodes, then over the frames of the episode. Both buffers store every frame once (uint8 images) and hand out
 batch_layout windows (cqnas_lerobot.data.sampler.EpisodeBuffer).
 """
 
@@ -15,16 +16,23 @@ from cqnas_lerobot.data.sampler import EpisodeBuffer
 
 
 class ReplayMixer:
-    def __init__(self, offline: EpisodeBuffer, online: EpisodeBuffer):
-        self.offline, self.online = offline, online
+    def __init__(self, offline: EpisodeBuffer, online: EpisodeBuffer, sampling: str = "frames"):
+        self.offline, self.online, self.sampling = offline, online, sampling
         self.buffers = (offline, online)
 
+    def _pool_size(self, buffer: EpisodeBuffer, demo_only: bool) -> int:
+        if self.sampling == "episodes":
+            return buffer.num_demo_episodes if demo_only else buffer.num_episodes
+        return len(buffer.demo_frames) if demo_only else buffer.num_frames
+
     def _sample_pooled(self, batch_size: int, rng: np.random.Generator, demo_only: bool) -> dict:
-        sizes = np.array([len(b.demo_frames) if demo_only else b.num_frames for b in self.buffers], float)
+        sizes = np.array([self._pool_size(b, demo_only) for b in self.buffers], float)
         if sizes.sum() == 0:
             raise RuntimeError("no demo (successful) episode anywhere: the demo half of the batch is empty")
         counts = rng.multinomial(batch_size, sizes / sizes.sum())
-        parts = [b.sample(int(n), rng, demo_only=demo_only) for b, n in zip(self.buffers, counts) if n > 0]
+        parts = [
+            b.sample(int(n), rng, demo_only, self.sampling) for b, n in zip(self.buffers, counts) if n > 0
+        ]
         return parts[0] if len(parts) == 1 else {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
@@ -50,7 +58,7 @@ def empty_like(buffer: EpisodeBuffer, capacity: int = 4096) -> EpisodeBuffer:
 
 def buffer_arrays(buffer: EpisodeBuffer) -> dict[str, np.ndarray]:
     """Everything needed to rebuild the buffer (for checkpoints), as plain arrays."""
-    n = buffer.num_frames
+    n = buffer._n  # rows: frames and stored final observations
     arrays = {
         "actions": buffer._actions[:n],
         "rewards": buffer._rewards[:n],
@@ -58,6 +66,7 @@ def buffer_arrays(buffer: EpisodeBuffer) -> dict[str, np.ndarray]:
         "episode_lengths": np.asarray(buffer._ep_length, np.int64),
         "demo": np.asarray(buffer._ep_demo, bool),
         "episode_index": np.asarray(buffer._ep_index, np.int64),
+        "final_frame": np.asarray(buffer._ep_final, bool),
     }
     if buffer._states is not None:
         arrays["states"] = buffer._states[:n]
@@ -80,6 +89,7 @@ def buffer_from_arrays(template: EpisodeBuffer, arrays: dict[str, np.ndarray]) -
         episode_lengths=arrays["episode_lengths"],
         demo=arrays["demo"],
         episode_index=arrays["episode_index"],
+        final_frame=arrays.get("final_frame"),  # absent in checkpoints written before final observations
         states=arrays.get("states"),
         images=images,
         state_key=template.state_key,

@@ -55,6 +55,7 @@ class EpisodeRecord:
     frames: dict[str, list] = field(default_factory=dict)
     actions: list = field(default_factory=list)
     rewards: list = field(default_factory=list)
+    final_frame: dict[str, np.ndarray] | None = None  # the observation after the last action (time limit)
 
     def add(self, frames: dict[str, np.ndarray], action: np.ndarray, reward: float) -> None:
         for key, value in frames.items():
@@ -66,10 +67,21 @@ class EpisodeRecord:
         return len(self.actions)
 
 
+def _single_frame(obs: dict) -> dict[str, np.ndarray]:
+    """flatten_frames of ONE env's observation (a vector env's info["final_obs"][i])."""
+
+    def batched(x):
+        return {k: batched(v) for k, v in x.items()} if isinstance(x, dict) else np.asarray(x)[None]
+
+    return {k: v[0] for k, v in flatten_frames(batched(obs)).items()}
+
+
 def rollout_step(envs, obs: dict, actions: np.ndarray, records: list[EpisodeRecord]):
     """Step every env once, record (o_t, a_t, r_t) and return (next obs, finished [(record, success)]).
 
-    With same-step autoreset the returned obs of a finished env is already its next episode's first one.
+    With same-step autoreset the returned obs of a finished env is already its next episode's first one;
+    the finished episode's last observation is in info["final_obs"]: a time-limited (truncated) episode
+    keeps it, so the critic can bootstrap through the cut.
     """
     frames = flatten_frames(obs)
     next_obs, reward, terminated, truncated, info = envs.step(actions)
@@ -77,6 +89,9 @@ def rollout_step(envs, obs: dict, actions: np.ndarray, records: list[EpisodeReco
     for i, record in enumerate(records):
         record.add({k: v[i] for k, v in frames.items()}, actions[i], float(reward[i]))
         if terminated[i] or truncated[i]:
+            final = info.get("final_obs")
+            if truncated[i] and not terminated[i] and final is not None and final[i] is not None:
+                record.final_frame = _single_frame(final[i])
             finished.append((i, record, bool(terminated[i])))
             records[i] = EpisodeRecord()
     return next_obs, finished, terminated | truncated

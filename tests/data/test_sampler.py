@@ -122,6 +122,7 @@ def test_state_only_buffer_and_errors():
         "next.reward",
         "next.reward_is_pad",
         "demo",
+        "terminal",
         "episode_index",
     }
     np.testing.assert_array_equal(batch["observation.state"][:, :, 0].numpy(), [[0, 0, 1], [1, 2, 2]])
@@ -164,3 +165,47 @@ def test_matches_lerobot_delta_timestamps(fixture, request):
                 ref = (ref * 255).round().to(torch.uint8) if ref.dtype.is_floating_point else ref
             torch.testing.assert_close(ours, ref.to(ours.dtype), rtol=0, atol=0, msg=key)
         assert batch["episode_index"][b] == item["episode_index"]
+
+
+def test_final_observation_extends_observation_windows_only():
+    """A truncated episode's final observation: observation windows reach it, action/reward windows stop at
+    the last frame, and it is never sampled as a frame of its own."""
+    S, K, H = 2, 3, 2
+    buf = EpisodeBuffer(S, K, H, action_dim=1, state_dim=1, image_shapes={CAM: (3, 2, 2)})
+    for length, final in [(4, True), (3, False), (2, True)]:
+        buf.append_episode(
+            np.arange(length, dtype=np.float32)[:, None], np.zeros(length), states=np.arange(length)[:, None],
+            images={CAM: np.full((length, 3, 2, 2), 1, np.uint8)},
+            final_frame={"observation.state": np.array([99.0]), CAM: np.full((3, 2, 2), 9, np.uint8)} if final else None,
+        )  # fmt: skip
+    assert buf.num_frames == 9 and len(buf.frames) == 9
+    rng = np.random.default_rng(0)
+    for mode in ("frames", "episodes"):
+        t = buf.sample_indices(4096, rng, sampling=mode)
+        assert set(t.tolist()) == set(buf.frames.tolist())  # never the final-observation rows (4 and 10)
+    batch = buf.gather(np.array([3, 7]))  # the last frame of a truncated episode (final obs) / of a cut one
+    assert batch["observation.state"][0, :, 0].tolist() == [2.0, 3.0, 99.0, 99.0]
+    assert batch["observation.state_is_pad"][0].tolist() == [False, False, False, True]
+    assert batch[CAM][0, 2].max() == 9 and batch[CAM + "_is_pad"][0].tolist() == [False, False, False, True]
+    assert batch["observation.state"][1, :, 0].tolist() == [1.0, 2.0, 2.0, 2.0]
+    assert batch["observation.state_is_pad"][1].tolist() == [False, False, True, True]
+    assert batch["action"][0, :, 0].tolist() == [3.0, 3.0, 3.0] and batch["action_is_pad"][0].tolist() == [
+        False,
+        True,
+        True,
+    ]
+
+
+def test_episode_sampling_weighs_episodes_equally():
+    buf = EpisodeBuffer(1, 1, 1, action_dim=1, state_dim=1)
+    for length, demo in [(10, True), (90, False), (30, True)]:
+        buf.append_episode(np.zeros((length, 1)), np.zeros(length), states=np.zeros((length, 1)), demo=demo)
+    rng = np.random.default_rng(0)
+    ep = buf.gather(buf.sample_indices(30000, rng, sampling="episodes"))["episode_index"].numpy()
+    assert np.allclose(np.bincount(ep, minlength=3) / len(ep), 1 / 3, atol=0.02)
+    ep = buf.gather(buf.sample_indices(30000, rng, sampling="frames"))["episode_index"].numpy()
+    assert np.allclose(np.bincount(ep, minlength=3) / len(ep), [10 / 130, 90 / 130, 30 / 130], atol=0.02)
+    ep = buf.gather(buf.sample_indices(30000, rng, demo_only=True, sampling="episodes"))[
+        "episode_index"
+    ].numpy()
+    assert np.allclose(np.bincount(ep, minlength=3) / len(ep), [0.5, 0, 0.5], atol=0.02)

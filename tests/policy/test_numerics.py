@@ -2,9 +2,12 @@
 
 import math
 
+import numpy as np
+import pytest
 import torch
 import torch.nn.functional as F
 
+from cqnas_lerobot.data.sampler import EpisodeBuffer
 from cqnas_lerobot.policy import c51, codec, losses
 from cqnas_lerobot.policy.networks import random_shift
 from cqnas_lerobot.policy.temporal_ensemble import TemporalEnsembler
@@ -81,7 +84,7 @@ def test_margin_and_dominance_losses_match_loops():
             a = demo[i, d].item()
             others = [b for b in range(5) if b != a]
             ref_m = sum(max(0.0, 0.01 - (q[i, d, a] - q[i, d, b]).item()) for b in others) / 5
-            ref_d = sum(F.relu(cdf[i, d, a] - cdf[i, d, b]).sum().item() for b in others) / 4
+            ref_d = sum(F.relu(cdf[i, d, a] - cdf[i, d, b]).sum().item() for b in others) / 5  # all B
             assert abs(m[i, d].item() - ref_m) < 1e-6
             assert abs(dom[i, d].item() - ref_d) < 1e-5
 
@@ -91,17 +94,47 @@ def test_masked_mean_guards_empty():
     assert losses.masked_mean(torch.tensor([1.0, 3.0]), torch.tensor([1.0, 1.0])).item() == 2.0
 
 
-def test_nstep_and_chunked_returns_match_loop():
-    gamma, n, h = 0.9, 6, 4
-    r = torch.rand(n, h)
-    pad = torch.rand(n, h) > 0.6
-    next_pad = torch.rand(n) > 0.5
-    ret = losses.nstep_returns(r, pad, gamma)
-    disc = losses.bootstrap_discount(next_pad, gamma, h, ret)
-    for i in range(n):
-        ref = sum(gamma**j * r[i, j].item() for j in range(h) if not pad[i, j])
-        assert abs(ret[i].item() - ref) < 1e-5
-        assert abs(disc[i].item() - (0.0 if next_pad[i] else gamma**h)) < 1e-6
+def _reference_target(rewards, terminal, final_obs, t, h, gamma):
+    """(R, discount, has_target) for frame t of one episode, by a loop over the episode itself."""
+    length = len(rewards)
+    last_obs = length if final_obs else length - 1  # index of the last stored observation
+    if t + h <= last_obs:
+        return sum(gamma**i * rewards[t + i] for i in range(h)), gamma**h, True
+    if terminal:
+        return sum(gamma**i * rewards[t + i] for i in range(h) if t + i < length), 0.0, True
+    m = last_obs - t
+    return sum(gamma**i * rewards[t + i] for i in range(m)), gamma**m, m > 0
+
+
+@pytest.mark.parametrize("h", [1, 3, 5])
+def test_bootstrap_targets_through_buffer_match_episode_loop(h):
+    """Terminated, truncated, and truncated-with-final-observation episodes, sampled by EpisodeBuffer."""
+    gamma, rng = 0.9, np.random.default_rng(h)
+    buf = EpisodeBuffer(2, 3, h, action_dim=2, state_dim=1)
+    episodes = []
+    for e in range(9):
+        length, terminal, final = int(rng.integers(1, 9)), e % 3 == 0, e % 3 == 2
+        rewards = rng.random(length).astype(np.float32)
+        buf.append_episode(
+            np.zeros((length, 2)), rewards, states=np.zeros((length, 1)),
+            dones=np.eye(length, dtype=bool)[-1] & terminal,
+            final_frame={"observation.state": np.ones(1)} if final else None,
+        )  # fmt: skip
+        episodes.append((rewards, terminal, final))
+    t = buf.frames
+    batch = buf.gather(t)
+    ret, disc, has = losses.bootstrap_targets(
+        batch["next.reward"], batch["next.reward_is_pad"], batch["observation.state_is_pad"][:, 2:],
+        batch["terminal"], gamma,
+    )  # fmt: skip
+    row = 0
+    for rewards, terminal, final in episodes:
+        for step in range(len(rewards)):
+            ref_r, ref_d, ref_has = _reference_target(rewards, terminal, final, step, h, gamma)
+            assert bool(has[row]) == ref_has, (row, step, terminal, final)
+            if ref_has:
+                assert abs(ret[row].item() - ref_r) < 1e-5 and abs(disc[row].item() - ref_d) < 1e-6
+            row += 1
 
 
 def test_temporal_ensemble_oldest_first_matches_loop():

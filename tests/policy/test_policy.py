@@ -27,7 +27,8 @@ def _train(policy, batch, steps):
     "kw",
     [
         {},
-        {"action_sequence": 1},  # plain CQN
+        {"action_sequence": 1},  # the no-action-sequence ablation
+        {"action_sequence": 1, "critic": "cqn"},  # the CQN baseline
         {"backup": "chunked"},
         {"backup": "n_step", "n_step": 2, "image": False, "use_dueling": False, "use_distributional": False},
     ],
@@ -51,6 +52,78 @@ def test_target_critic_tracks_online_by_polyak():
     assert torch.allclose(t, before + cfg.critic_target_tau * (p - before))
     assert all(not q.requires_grad for q in policy.critic_target.parameters())
     assert not any(q is t for q in policy.get_optim_params())
+
+
+def test_hard_target_copy_every_n_updates():
+    """The paper's state recipe: tau 1 every 100 updates (here every 3)."""
+    cfg = make_config(image=False, critic_target_tau=1.0, critic_target_update_freq=3)
+    policy = CQNASPolicy(cfg)
+    p, t = next(policy.critic.parameters()), next(policy.critic_target.parameters())
+    last_copy = t.clone()
+    for step in range(1, 7):
+        with torch.no_grad():
+            p.add_(1.0)
+        policy.update()
+        if step % 3 == 0:
+            assert torch.equal(t, p)
+            last_copy = t.clone()
+        else:
+            assert torch.equal(t, last_copy) and not torch.equal(t, p)
+
+
+def test_cqn_critic_is_the_authors_mlp_not_the_k1_ablation():
+    """critic='cqn': no GRU, no step input, ~5x less work than the K = 1 ablation at equal sizes."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    kw = dict(image=False, state_dim=39, action_dim=4, action_sequence=1, hidden_dim=256, levels=3, bins=5)
+    flops = {}
+    for critic in ("cqn", "action_sequence"):
+        policy = CQNASPolicy(make_config(critic=critic, **kw))
+        stream = policy.critic.advantage
+        assert (stream.gru is None) == (critic == "cqn") and (stream.step_emb is None) == (critic == "cqn")
+        with FlopCounterMode(display=False) as counter:
+            policy.forward(make_batch(policy.config, n=32))[0].backward()
+        flops[critic] = counter.get_total_flops()
+    assert flops["action_sequence"] > 2 * flops["cqn"]
+    with pytest.raises(ValueError, match="action_sequence=1"):
+        make_config(critic="cqn", action_sequence=4)
+
+
+def test_acting_critic_target_or_online():
+    """The authors act with the target critic: once the two differ, so do the greedy actions."""
+    cfg = make_config(image=False, action_sequence=2)
+    policy = CQNASPolicy(cfg).eval()
+    with torch.no_grad():  # make the online critic's advantage head differ from the target's
+        policy.critic.advantage.head.weight.normal_()
+    obs = {bl.OBS_STATE: torch.randn(64, 4)}
+    target_q = policy.predict_action_chunk(obs)
+    policy.config.acting_critic = "online"
+    online_q = policy.predict_action_chunk(obs)
+    assert not torch.equal(target_q, online_q)
+    policy.critic_target.load_state_dict(policy.critic.state_dict())
+    assert torch.equal(policy.predict_action_chunk(obs), online_q)
+
+
+def test_acting_state_survives_an_interrupting_evaluation():
+    """An evaluation in the middle of an online episode must not wipe its frame history and ensemble."""
+    cfg = make_config(image=False, frame_stack=3, action_sequence=4)
+    policy = CQNASPolicy(cfg).eval()
+    with torch.no_grad():
+        policy.critic.advantage.head.weight.normal_()
+        policy.critic_target.load_state_dict(policy.critic.state_dict())
+    frames = [{bl.OBS_STATE: torch.randn(2, 4)} for _ in range(6)]
+    reference = [policy.select_action(f) for f in frames]
+    policy.reset()
+    for f in frames[:3]:
+        policy.select_action(f)
+    saved = policy.acting_state()
+    policy.reset()  # the evaluation: its own episodes from scratch
+    for _ in range(5):
+        policy.select_action({bl.OBS_STATE: torch.randn(2, 4)})
+    policy.restore_acting_state(saved)
+    resumed = [policy.select_action(f) for f in frames[3:]]
+    for a, b in zip(resumed, reference[3:]):
+        assert torch.equal(a, b)
 
 
 def test_batch_without_demos_and_episode_flags():

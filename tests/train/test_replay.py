@@ -32,12 +32,14 @@ def test_buffer_round_trip_keeps_every_frame_once():
             states=rng.normal(size=(length, 5)),
             images={"observation.images.cam": rng.integers(0, 255, (length, 3, 8, 8), dtype=np.uint8)},
             demo=success,
-        )
+            dones=np.eye(length, dtype=bool)[-1] & success,
+            final_frame=None if success else {"observation.state": np.ones(5), "observation.images.cam": np.ones((3, 8, 8), np.uint8)},
+        )  # fmt: skip
     arrays = buffer_arrays(online)
-    assert arrays["image:observation.images.cam"].shape == (8, 3, 8, 8)  # 8 frames stored once each
+    assert arrays["image:observation.images.cam"].shape == (9, 3, 8, 8)  # 8 frames + 1 final obs, once each
     restored = buffer_from_arrays(offline, arrays)
     assert restored.num_frames == 8 and restored.num_episodes == 2 and restored.num_demo_episodes == 1
-    t = np.arange(8)
+    t = online.frames
     a, b = online.gather(t), restored.gather(t)
     for key in a:
         np.testing.assert_array_equal(a[key].numpy(), b[key].numpy(), err_msg=key)
