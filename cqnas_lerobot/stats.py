@@ -1,35 +1,76 @@
-"""Aggregate scores across runs as rliable does: interquartile mean (IQM) with a stratified bootstrap CI.
+"""Aggregate scores across runs with rliable (Agarwal et al. 2021): IQM, stratified bootstrap CIs, IQM
+differences, probability of improvement and performance profiles.
 
-Scores are [tasks, seeds] (or [seeds] for one task). The bootstrap resamples seeds with replacement within
-each task (stratified), recomputes the IQM over all task x seed scores, and reports the percentile interval.
+Scores here are [tasks, seeds] (or [seeds] for one task), as the experiment scripts collect them; rliable
+wants [runs, tasks], so every function transposes. The bootstrap resamples seeds with replacement within each
+task (stratified) and reports the percentile interval; two methods are resampled independently.
 """
 
 from __future__ import annotations
 
+import os
+import warnings
+
 import numpy as np
-from scipy.stats import trim_mean
+from rliable import library as rly
+from rliable import metrics
+
+# Bootstrap resamples (rliable's bootstrap is a Python loop: ~2 s per 2000 here); the tests set fewer.
+N_BOOT = int(os.environ.get("CQNAS_BOOTSTRAP_REPS", 2000))
+warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
 
 
-def iqm(scores: np.ndarray) -> float:
+def _runs_by_tasks(scores) -> np.ndarray:
+    scores = np.asarray(scores, float)
+    return (scores[None] if scores.ndim == 1 else scores).T  # [seeds, tasks]
+
+
+def iqm(scores) -> float:
     """Mean of the middle 50% of all scores (25% trimmed from each end)."""
-    return float(trim_mean(np.asarray(scores, float).reshape(-1), proportiontocut=0.25))
+    return float(metrics.aggregate_iqm(_runs_by_tasks(scores)))
+
+
+def _interval(
+    score_dict: dict, func, n_boot: int, confidence: float, seed: int
+) -> tuple[float, float, float]:
+    points, intervals = rly.get_interval_estimates(
+        score_dict, func, reps=n_boot or N_BOOT, confidence_interval_size=confidence,
+        random_state=np.random.RandomState(seed),
+    )  # fmt: skip
+    (key,) = score_dict
+    return float(points[key][0]), float(intervals[key][0, 0]), float(intervals[key][1, 0])
 
 
 def stratified_bootstrap_ci(
-    scores: np.ndarray, n_boot: int = 2000, confidence: float = 0.95, seed: int = 0
+    scores, n_boot: int | None = None, confidence: float = 0.95, seed: int = 0
 ) -> tuple[float, float, float]:
     """(IQM, low, high) of the `confidence` percentile interval."""
-    scores = np.asarray(scores, float)
-    scores = scores[None] if scores.ndim == 1 else scores
-    tasks, seeds = scores.shape
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, seeds, size=(n_boot, tasks, seeds))
-    resampled = np.take_along_axis(np.broadcast_to(scores, (n_boot, tasks, seeds)), picks, axis=2)
-    flat = np.sort(resampled.reshape(n_boot, -1), axis=1)
-    n = flat.shape[1]
-    # trim_mean on each row, vectorised: drop int(0.25 n) from each end
-    cut = int(0.25 * n)
-    boots = flat[:, cut : n - cut].mean(axis=1)
-    alpha = (1 - confidence) / 2
-    low, high = np.quantile(boots, [alpha, 1 - alpha])
-    return iqm(scores), float(low), float(high)
+    s = _runs_by_tasks(scores)
+    return _interval({"x": s}, lambda x: np.array([metrics.aggregate_iqm(x)]), n_boot, confidence, seed)
+
+
+def iqm_difference_ci(
+    scores_a, scores_b, n_boot: int | None = None, seed: int = 0
+) -> tuple[float, float, float]:
+    """IQM(a) - IQM(b) with a 95% CI (a and b resampled independently, each stratified by task)."""
+    pair = [_runs_by_tasks(scores_a), _runs_by_tasks(scores_b)]
+    return _interval(
+        {"a-b": pair}, lambda x, y: np.array([metrics.aggregate_iqm(x) - metrics.aggregate_iqm(y)]),
+        n_boot, 0.95, seed,
+    )  # fmt: skip
+
+
+def probability_of_improvement_ci(scores_a, scores_b, n_boot: int | None = None, seed: int = 0):
+    """P(a > b): the probability that a run of a scores above a run of b on a random task (ties count
+    half), averaged over tasks, with a 95% CI. Needs the same tasks for both."""
+    pair = [_runs_by_tasks(scores_a), _runs_by_tasks(scores_b)]
+    return _interval(
+        {"a>b": pair}, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), n_boot, 0.95, seed
+    )
+
+
+def performance_profiles(score_dict: dict, taus: np.ndarray, n_boot: int | None = None):
+    """{method: fraction of runs with score > tau} and its 95% bands, for each tau (rliable's profile)."""
+    return rly.create_performance_profile(
+        {k: _runs_by_tasks(v) for k, v in score_dict.items()}, taus, reps=n_boot or N_BOOT
+    )

@@ -718,27 +718,14 @@ def iqm_ci(records: list[dict], key: str) -> tuple[float, float, float]:
     return stratified_bootstrap_ci(scores)
 
 
-def iqm_gap_ci(a: list[dict], b: list[dict], key: str = "final_success", n_boot: int = 2000, seed: int = 0):
-    """IQM(a) - IQM(b) with a 95% CI: seeds resampled within tasks, independently for a and b (the same
-    stratified bootstrap as cqnas_lerobot.stats, on the difference)."""
-    from cqnas_lerobot.stats import iqm
+def iqm_gap_ci(a: list[dict], b: list[dict], key: str = "final_success", seed: int = 0):
+    """IQM(a) - IQM(b) with a 95% CI: seeds resampled within tasks, independently for a and b (rliable)."""
+    from cqnas_lerobot.stats import iqm_difference_ci
 
     sa, sb = score_matrix(a, key), score_matrix(b, key)
     if sa.size == 0 or sb.size == 0:
         return (math.nan, math.nan, math.nan)
-    rng = np.random.default_rng(seed)
-
-    def boots(s):
-        picks = rng.integers(0, s.shape[1], size=(n_boot, *s.shape))
-        flat = np.sort(
-            np.take_along_axis(np.broadcast_to(s, (n_boot, *s.shape)), picks, 2).reshape(n_boot, -1), 1
-        )
-        cut = int(0.25 * flat.shape[1])
-        return flat[:, cut : flat.shape[1] - cut].mean(1)
-
-    diff = boots(sa) - boots(sb)
-    low, high = np.quantile(diff, [0.025, 0.975])
-    return iqm(sa) - iqm(sb), float(low), float(high)
+    return iqm_difference_ci(sa, sb, seed=seed)
 
 
 def summarize(results: list[dict], group_keys=("setting", "method")) -> list[dict]:

@@ -41,6 +41,10 @@ RECIPE = {
 }  # fmt: skip
 METHODS = [
     Method("base", "C51 + dueling, lr 5e-5 (the preset)", overrides=K),
+    Method("recipe", "paper state recipe (MSE, 3-step, hard/100, UTD 0.5)", overrides={**K, **RECIPE}),
+    Method(
+        "recipe_lr3e-4", "paper state recipe, lr 3e-4", overrides={**K, **RECIPE, "policy.optimizer_lr": 3e-4}
+    ),
     Method("lr1e-4", "lr 1e-4", overrides={**K, "policy.optimizer_lr": 1e-4}),
     Method("lr3e-4", "lr 3e-4", overrides={**K, "policy.optimizer_lr": 3e-4}),
     Method("nstep3", "3-step backup", overrides={**K, "policy.backup": "n_step", "policy.n_step": 3}),
@@ -53,10 +57,6 @@ METHODS = [
     Method("utd2", "2 updates per env step", overrides={**K, "utd_ratio": 2.0}),
     Method("act_online", "acting with the online critic", overrides={**K, "policy.acting_critic": "online"}),
     Method("frames", "replay uniform over frames", overrides={**K, "replay_sampling": "frames"}),
-    Method("recipe", "paper state recipe (MSE, 3-step, hard/100, UTD 0.5)", overrides={**K, **RECIPE}),
-    Method(
-        "recipe_lr3e-4", "paper state recipe, lr 3e-4", overrides={**K, **RECIPE, "policy.optimizer_lr": 3e-4}
-    ),
 ]
 
 

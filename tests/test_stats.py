@@ -1,7 +1,23 @@
+"""cqnas_lerobot.stats (rliable underneath) against brute-force loops on random scores."""
+
 import numpy as np
 from scipy.stats import trim_mean
 
-from cqnas_lerobot.stats import iqm, stratified_bootstrap_ci
+from cqnas_lerobot.stats import (
+    iqm,
+    iqm_difference_ci,
+    performance_profiles,
+    probability_of_improvement_ci,
+    stratified_bootstrap_ci,
+)
+
+
+def _bootstrap_loop(scores, stat, reps, seed):
+    """Seeds resampled with replacement within each task ([tasks, seeds]), a plain loop."""
+    rng = np.random.default_rng(seed)
+    tasks, seeds = scores.shape
+    return np.array([stat(np.stack([scores[t, rng.integers(0, seeds, seeds)] for t in range(tasks)]))
+                     for _ in range(reps)])  # fmt: skip
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
@@ -12,16 +28,34 @@ def test_iqm_is_the_mean_of_the_middle_half():
         assert np.isclose(iqm(x), s[n // 4 : n - n // 4].mean())
 
 
-def test_bootstrap_matches_a_plain_loop_and_covers_the_iqm():
-    rng = np.random.default_rng(1)
-    scores = rng.uniform(size=(3, 5))
-    point, low, high = stratified_bootstrap_ci(scores, n_boot=500, seed=7)
-    # brute force with the same random draws
-    draws = np.random.default_rng(7).integers(0, 5, size=(500, 3, 5))
-    boots = [trim_mean(np.concatenate([scores[t, draws[b, t]] for t in range(3)]), 0.25) for b in range(500)]
-    assert np.isclose(low, np.quantile(boots, 0.025)) and np.isclose(high, np.quantile(boots, 0.975))
-    assert low <= point <= high and point == iqm(scores)
+def test_bootstrap_ci_matches_a_plain_loop():
+    scores = np.random.default_rng(1).uniform(size=(3, 5))
+    point, low, high = stratified_bootstrap_ci(scores, n_boot=300, seed=7)
+    boots = _bootstrap_loop(scores, lambda s: trim_mean(s.ravel(), 0.25), 2000, 3)
+    assert point == iqm(scores) and low <= point <= high
+    assert abs(low - np.quantile(boots, 0.025)) < 0.05 and abs(high - np.quantile(boots, 0.975)) < 0.05
+    # stratified by task: two tasks far apart with little seed spread give a narrow interval
+    tasks = np.array([[0.0, 0.05, 0.1, 0.05, 0.0, 0.1], [0.9, 1.0, 0.95, 1.0, 0.9, 0.95]])
+    _, low, high = stratified_bootstrap_ci(tasks, n_boot=300)
+    assert high - low < 0.15
 
 
-def test_constant_scores_have_a_zero_width_interval():
+def test_iqm_difference_and_probability_of_improvement_match_loops():
+    rng = np.random.default_rng(2)
+    a, b = rng.uniform(0.3, 1.0, size=(2, 6)), rng.uniform(0.0, 0.7, size=(2, 6))
+    point, low, high = iqm_difference_ci(a, b, n_boot=300, seed=1)
+    boots = _bootstrap_loop(a, lambda s: trim_mean(s.ravel(), 0.25), 2000, 5) - _bootstrap_loop(
+        b, lambda s: trim_mean(s.ravel(), 0.25), 2000, 6
+    )
+    assert np.isclose(point, iqm(a) - iqm(b))
+    assert abs(low - np.quantile(boots, 0.025)) < 0.05 and abs(high - np.quantile(boots, 0.975)) < 0.05
+    p, p_low, p_high = probability_of_improvement_ci(a, b, n_boot=50)
+    by_task = [np.mean([(x > y) + 0.5 * (x == y) for x in a[t] for y in b[t]]) for t in range(2)]
+    assert np.isclose(p, np.mean(by_task)) and p_low <= p <= p_high
+
+
+def test_constant_scores_and_profiles():
     np.testing.assert_allclose(stratified_bootstrap_ci(np.full((2, 5), 0.4)), (0.4, 0.4, 0.4))
+    taus = np.linspace(0, 1, 5)
+    profiles, _ = performance_profiles({"m": np.array([[0.1, 0.5, 0.9, 1.0]])}, taus, n_boot=50)
+    np.testing.assert_allclose(profiles["m"], [1.0, 0.75, 0.5, 0.5, 0.0])  # fraction of runs > tau
