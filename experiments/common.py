@@ -146,6 +146,11 @@ def parse_args(
     p.add_argument("--methods", nargs="+", default=methods, help="run only these methods (names)")
     p.add_argument("--inprocess", action="store_true", help="run the tools in this process (no start-up)")
     p.add_argument(
+        "--records", type=Path, default=None, metavar="DIR",
+        help="also keep each finished run's JSON record here (e.g. under results/, committed); a record found "
+        "here counts as done, so a campaign continues on a fresh clone where the last session stopped",
+    )  # fmt: skip
+    p.add_argument(
         "--reuse_from", nargs="+", type=Path, default=None, metavar="OUT",
         help="other experiments' --out folders: a cqnas-train run with the same command is not run again",
     )  # fmt: skip
@@ -369,7 +374,10 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
     results = []
     for i, run in enumerate(runs):
         path, run_dir = run_paths(args.out, run)
+        kept = run_paths(args.records, run)[0] if getattr(args, "records", None) else None
         tag = f"[{i + 1}/{len(runs)}] {run.setting} / {run.method.name} / {run.task} / seed {run.seed}"
+        if kept is not None and kept.exists() and not path.exists():
+            write_json(path, json.loads(kept.read_text()))  # finished in an earlier session
         if path.exists():
             results.append(json.loads(path.read_text()))
             print(f"{tag}: done already", flush=True)
@@ -395,6 +403,8 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
         cell = {"setting": run.setting, "method": run.method.name, "label": run.method.label}
         record = {**cell, "task": run.task, "seed": run.seed, "obs": run.obs, "noise": run.noise, **record}
         write_json(path, record)
+        if kept is not None:
+            write_json(kept, record)
         results.append(record)
         print(
             f"{tag}: final success {record.get('final_success')} ({record.get('wall_s') or 0:.0f} s)",

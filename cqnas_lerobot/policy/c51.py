@@ -13,14 +13,16 @@ def expected_q(logits: Tensor, support: Tensor) -> Tensor:
     return torch.softmax(logits.float(), dim=-1) @ support
 
 
-def project(probs: Tensor, returns: Tensor, discount: Tensor, support: Tensor) -> Tensor:
+def project(
+    probs: Tensor, returns: Tensor, discount: Tensor, support: Tensor, v_min: float, v_max: float
+) -> Tensor:
     """Project the distribution of returns + discount * z (z ~ probs on `support`) back onto `support`.
 
-    probs [..., A]; returns, discount broadcastable to probs[..., 0]. Mass of an atom that lands exactly on
-    a support atom (lower == upper) goes wholly to that atom, as in the C51 paper.
+    probs [..., A]; returns, discount broadcastable to probs[..., 0]; [v_min, v_max] the support's ends (as
+    Python floats: no host sync). Mass of an atom that lands exactly on a support atom (lower == upper) goes
+    wholly to that atom, as in the C51 paper.
     """
     atoms = support.numel()
-    v_min, v_max = support[0].item(), support[-1].item()
     delta = (v_max - v_min) / (atoms - 1)
     tz = (returns.unsqueeze(-1) + discount.unsqueeze(-1) * support).clamp(v_min, v_max)
     b = (tz - v_min) / delta

@@ -69,6 +69,8 @@ class CQNASConfig(PreTrainedConfig):
             whose `demo_success_key` max is > 0 (from the dataset's per-episode stats) as demos; False, or no
             stats: every sample is a demo.
         demo_success_key: Per-episode statistic that marks success ("next.success", else "next.reward").
+        use_torch_compile: torch.compile the update's loss graph and the acting critic's greedy search
+            (first calls compile for a minute or more; then faster, see bench/update_speed.py).
         use_bf16_autocast: Run the networks under bfloat16 autocast (large speed-up on CPUs with AMX and on
             GPUs); losses and the GRU state stay float32. Off by default: float32 is the reference.
     """
@@ -113,6 +115,7 @@ class CQNASConfig(PreTrainedConfig):
     demo_from_episode_success: bool = True
     demo_success_key: str = batch_layout.SUCCESS
     use_bf16_autocast: bool = False
+    use_torch_compile: bool = False
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {

@@ -44,6 +44,11 @@ class CQNASPolicy(PreTrainedPolicy):
                              gru=c.critic == "action_sequence")  # fmt: skip
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self._updates = 0  # optimizer steps seen by update() (target update period)
+        # torch.compile of the update's loss graph and of the greedy chunk (acting); eager by default.
+        self._compute_losses = (
+            torch.compile(self.compute_losses) if c.use_torch_compile else self.compute_losses
+        )
+        self._greedy_bins = torch.compile(self.greedy_bins) if c.use_torch_compile else self.greedy_bins
         self.register_buffer("support", c51.make_support(c.v_min, c.v_max, c.atoms), persistent=False)
         self.register_buffer("level_ids", torch.arange(c.levels), persistent=False)
         # Per-episode demo flags for lerobot-train batches (they carry episode_index, not "demo").
@@ -94,6 +99,12 @@ class CQNASPolicy(PreTrainedPolicy):
 
     # ------------------------------------------------------------------------------------------- training
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        """(loss, metrics as Python floats: one host sync per metric, after the whole graph has run)."""
+        loss, metrics = self._compute_losses(batch)
+        return loss, {k: v.item() for k, v in metrics.items()}
+
+    def compute_losses(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
+        """The update's loss and its metrics as 0-d tensors (no host sync inside: torch.compile-able)."""
         cfg, s, h = self.config, self.config.frame_stack, self.config.horizon
         action = batch[bl.ACTION].clamp(-1.0, 1.0)  # [N, K, D]
         idx = codec.encode(action, cfg.levels, cfg.bins).movedim(0, 1)  # [N, L, K, D]
@@ -117,9 +128,8 @@ class CQNASPolicy(PreTrainedPolicy):
                 t_logits = gather_bins(t_logits, next_idx).float()  # [N, L, K, D, A]
             logits = self.critic(self.critic.embed(img, state), prev, self.level_ids).float()
 
-        with (
-            torch.no_grad()
-        ):  # episode ends: terminal -> no bootstrap; time limit -> bootstrap (batch_layout)
+        # Episode ends: terminal -> no bootstrap; time limit -> bootstrap from o_{t+m} (batch_layout).
+        with torch.no_grad():
             terminal = batch[bl.TERMINAL].bool().view(-1) if bl.TERMINAL in batch else demo.bool()
             returns, discount, has_target = losses.bootstrap_targets(
                 batch[bl.REWARD].float().view(len(action), -1)[:, :h],
@@ -130,7 +140,7 @@ class CQNASPolicy(PreTrainedPolicy):
             )
             r, g = returns.view(-1, 1, 1, 1), discount.view(-1, 1, 1, 1)
             if cfg.use_distributional:
-                target = c51.project(torch.softmax(t_logits, -1), r, g, self.support)
+                target = c51.project(torch.softmax(t_logits, -1), r, g, self.support, cfg.v_min, cfg.v_max)
             else:
                 target = r + g * t_logits[..., 0]
 
@@ -143,22 +153,22 @@ class CQNASPolicy(PreTrainedPolicy):
             q = logits[..., 0]
         critic_loss = losses.masked_mean(td, weight * has_target.view(-1, 1, 1, 1))
 
-        info = {"td_loss": critic_loss.item(), "demo_fraction": demo.mean().item()}
+        info = {"td_loss": critic_loss.detach(), "demo_fraction": demo.mean()}
         loss = cfg.critic_lambda * critic_loss
         per_sample = weight.sum((1, 2, 3)).clamp(min=1.0)  # valid (level, step, dim) entries per sample
         if cfg.use_margin_loss:
             margin = (losses.margin_loss(q, idx, cfg.bc_margin) * weight).sum((1, 2, 3)) / per_sample
             margin = losses.masked_mean(margin, demo)
             loss = loss + cfg.bc_lambda * margin
-            info["margin_loss"] = margin.item()
+            info["margin_loss"] = margin.detach()
         if cfg.use_dominance_loss:
             dominance = (losses.dominance_loss(logits, idx) * weight).sum((1, 2, 3)) / per_sample
             dominance = losses.masked_mean(dominance, demo)
             loss = loss + cfg.bc_lambda * dominance
-            info["dominance_loss"] = dominance.item()
-        info.update(
-            q_mean=chosen_q(chosen, self.support, cfg.use_distributional), return_mean=returns.mean().item()
-        )
+            info["dominance_loss"] = dominance.detach()
+        with torch.no_grad():
+            q_chosen = c51.expected_q(chosen, self.support) if cfg.use_distributional else chosen[..., 0]
+        info.update(q_mean=q_chosen.mean(), return_mean=returns.mean())
         return loss, info
 
     # --------------------------------------------------------------------------------------------- acting
@@ -204,7 +214,7 @@ class CQNASPolicy(PreTrainedPolicy):
         critic = self.critic_target if self.config.acting_critic == "target" else self.critic
         with self._autocast():
             img, state = self.observation_features(stacked, slice(0, self.config.frame_stack), augment=False)
-            idx = self.greedy_bins(critic, critic.embed(img, state))
+            idx = self._greedy_bins(critic, critic.embed(img, state))
         return codec.decode(idx.movedim(1, 0), self.config.bins)
 
     def _stack_observation(self, batch: dict[str, Tensor], push: bool) -> dict[str, Tensor]:
@@ -297,11 +307,6 @@ class CQNASPolicy(PreTrainedPolicy):
 def gather_bins(logits: Tensor, idx: Tensor) -> Tensor:
     """logits [N, L, K, D, B, A], idx [N, L, K, D] -> [N, L, K, D, A]."""
     return logits.gather(-2, idx[..., None, None].expand(*idx.shape, 1, logits.shape[-1])).squeeze(-2)
-
-
-def chosen_q(chosen: Tensor, support: Tensor, distributional: bool) -> float:
-    with torch.no_grad():
-        return (c51.expected_q(chosen, support) if distributional else chosen[..., 0]).mean().item()
 
 
 def episode_success_flags(config: CQNASConfig, dataset_meta) -> Tensor:

@@ -140,3 +140,28 @@ def test_statistics_helpers():
     assert np.isnan(common.iqm_ci([], "final_success")[0])
     assert common.parse_seeds("3") == [0, 1, 2] and common.parse_seeds("0,4") == [0, 4]
     assert common.parse_overrides(["--a.b=1", "c=x=y"]) == {"a.b": "1", "c": "x=y"}
+
+
+def test_campaign_keeps_records_and_continues_from_them(tmp_path, cache):
+    """Records survive the run folder (a fresh clone has results/ only): a second invocation with an empty
+    --out trains nothing, and the report has the comparisons, curves and profiles."""
+    from experiments import campaign
+
+    records = tmp_path / "records"
+    argv = ["--seeds", "1", "--tasks", TASK, "--noises", "noisy", "--methods", "cqnas_k4", "cqn",
+            "--offline_steps", "5", "--online_steps", "10", "--eval_freq", "5", "--eval_episodes", "1",
+            "--records", str(records)]  # fmt: skip
+    passthrough = ["--pass", "--dataset_episodes", "3", "--cache", str(cache), *TINY_CQNAS, "--inprocess"]
+    result = campaign.main([*argv, "--out", str(tmp_path / "out1"), *passthrough])
+    kept = sorted(records.glob("noisy/runs/*/*/*/seed0.json"))
+    assert len(kept) == 2
+    curve = json.loads(kept[0].read_text())["curve"]
+    assert [e["env_step"] for e in curve if e["phase"] == "online"] == [5, 10]  # a learning curve
+    (comp,) = result[f"noisy/{TASK}"]["comparisons"]
+    assert comp["a"] == "cqnas_k4" and comp["b"] == "cqn" and len(comp["iqm_diff"]) == 3
+    assert (records / f"curves_noisy_{TASK}.png").stat().st_size > 5_000
+    assert (records / "profiles_noisy.png").stat().st_size > 5_000
+    t0 = time.perf_counter()
+    campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough])
+    assert time.perf_counter() - t0 < 60  # nothing trained again
+    assert len(sorted((tmp_path / "out2").glob("noisy/runs/*/*/*/seed0.json"))) == 2

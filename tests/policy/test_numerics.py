@@ -65,7 +65,7 @@ def test_c51_projection_matches_loop_including_coinciding_atoms():
     probs = torch.softmax(torch.randn(6, 11), -1)
     returns = torch.tensor([0.13, -0.5, 0.4, 5.0, -5.0, 0.0])  # 0.4 with gamma 1 lands on atoms exactly
     discount = torch.tensor([0.99, 0.9, 1.0, 0.99, 0.5, 0.0])
-    out = c51.project(probs, returns, discount, support)
+    out = c51.project(probs, returns, discount, support, -2.0, 2.0)
     for j in range(6):
         ref = _project_loop(probs[j], returns[j].item(), discount[j].item(), support)
         assert torch.allclose(out[j].double(), ref, atol=1e-5)

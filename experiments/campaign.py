@@ -1,0 +1,186 @@
+"""The claim itself: does online fine-tuning with the action-sequence critic beat behaviour cloning (LeRobot's
+ACT) and the CQN baseline on noisy demonstrations? Learning curves on state Meta-World, per (task, noise).
+
+    .venv/bin/python experiments/campaign.py                        # the full campaign (many CPU-days)
+    .venv/bin/python experiments/campaign.py --seeds 2 --online_steps 2000 --tasks push-v3 --noises noisy
+
+Runs every (noise, task, method, seed) cell of experiments/main_comparison.py at this budget, with an
+evaluation every EVAL_FREQ env steps (so each run is a learning curve), and keeps every finished run's small
+JSON record under --records (default results/campaign/<noise>/, committed): a run whose record exists is not
+run again, so the campaign continues on a fresh clone, on another machine, where the last session stopped.
+Then per (task, noise): IQM final success with 95% stratified bootstrap CIs, the IQM differences CQN-AS - ACT
+and CQN-AS - CQN with CIs and the probability of improvement (rliable), learning curves with 95% bands,
+performance profiles, and wall-clock per run; written to <records>/../summary.md and plots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from experiments import common, main_comparison  # noqa: E402
+
+# ------------------------------------------------------------------------------------ hyperparameters
+SEEDS = 5
+TASKS = ["push-v3", "pick-place-v3"]  # drawer-open-v3 when it fits
+NOISES = ["noisy", "very_noisy"]
+METHODS = ["cqnas_k4", "cqnas_k16", "cqn", "cqnas_k1", "act"]
+OFFLINE_STEPS = 300
+ONLINE_STEPS = 10_000
+EVAL_FREQ = 1000  # env steps between evaluations
+EVAL_EPISODES = 20
+CQNAS = ["cqnas_k4", "cqnas_k16"]  # compared against the two references below
+REFERENCES = ["act", "cqn"]
+
+
+def parse(argv):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", default=str(SEEDS))
+    p.add_argument("--tasks", nargs="+", default=TASKS)
+    p.add_argument("--noises", nargs="+", default=NOISES)
+    p.add_argument("--methods", nargs="+", default=METHODS)
+    p.add_argument("--offline_steps", type=int, default=OFFLINE_STEPS)
+    p.add_argument("--online_steps", type=int, default=ONLINE_STEPS)
+    p.add_argument("--eval_freq", type=int, default=EVAL_FREQ)
+    p.add_argument("--eval_episodes", type=int, default=EVAL_EPISODES)
+    p.add_argument("--out", type=Path, default=common.ROOT / "outputs/experiments/campaign")
+    p.add_argument("--records", type=Path, default=common.ROOT / "results/campaign")
+    p.add_argument("--report_only", action="store_true", help="summarise the records, run nothing")
+    p.add_argument("--pass", dest="passthrough", nargs=argparse.REMAINDER, default=[],
+                   help="the rest goes to main_comparison.py (e.g. --set ..., --act_set ..., --inprocess)")  # fmt: skip
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parse(argv)
+    for noise in args.noises:
+        if args.report_only:
+            continue
+        main_comparison.main([
+            "--seeds", args.seeds, "--tasks", *args.tasks, "--pixel_tasks", "none", "--noise", noise,
+            "--methods", *args.methods, "--offline_steps", str(args.offline_steps),
+            "--online_steps", str(args.online_steps), "--eval_freq", str(args.eval_freq),
+            "--eval_episodes", str(args.eval_episodes), "--out", str(args.out / noise),
+            "--records", str(args.records / noise), *args.passthrough,
+        ])  # fmt: skip
+    records = {
+        noise: [r for _, r in common.run_records(args.records / noise)]
+        for noise in args.noises
+        if (args.records / noise).exists()
+    }
+    return report(records, args.records)
+
+
+# ----------------------------------------------------------------------------------------------- report
+def _scores(records: list[dict], method: str, task: str) -> np.ndarray:
+    return np.array([r["final_success"] for r in records if r["method"] == method and r["task"] == task])
+
+
+def comparisons(records: list[dict], task: str) -> list[dict]:
+    """CQN-AS - reference: IQM difference [95% CI] and probability of improvement [95% CI], one task."""
+    from cqnas_lerobot.stats import iqm_difference_ci, probability_of_improvement_ci
+
+    rows = []
+    for a in CQNAS:
+        for b in REFERENCES:
+            sa, sb = _scores(records, a, task), _scores(records, b, task)
+            if len(sa) == 0 or len(sb) == 0:
+                continue
+            rows.append({"task": task, "a": a, "b": b, "n": (len(sa), len(sb)),
+                         "iqm_diff": iqm_difference_ci(sa, sb), "p_improve": probability_of_improvement_ci(sa, sb)})  # fmt: skip
+    return rows
+
+
+def curves(records: list[dict], task: str) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """{method: (env steps, IQM success, 95% CI [2, steps])} over the seeds that reached each step."""
+    from cqnas_lerobot.stats import stratified_bootstrap_ci
+
+    out = {}
+    for method in dict.fromkeys(r["method"] for r in records if r["task"] == task):
+        runs = [r for r in records if r["method"] == method and r["task"] == task and r.get("curve")]
+        by_step: dict[int, list[float]] = {}
+        for r in runs:
+            for e in r["curve"]:
+                step = e["env_step"] if e["phase"] == "online" else 0
+                by_step.setdefault(step, []).append(e["success_rate"])
+        steps = np.array(sorted(by_step))
+        if len(steps) == 0:
+            continue
+        est = np.array([stratified_bootstrap_ci(np.array(by_step[s]), n_boot=500) for s in steps])
+        out[method] = (steps, est[:, 0], est[:, 1:].T)
+    return out
+
+
+def report(records_by_noise: dict[str, list[dict]], records_dir: Path) -> dict:
+    lines, result = ["# Campaign: CQN-AS vs ACT (BC) vs CQN on noisy demonstrations", ""], {}
+    for noise, records in records_by_noise.items():
+        for task in dict.fromkeys(r["task"] for r in records):
+            mine = [r for r in records if r["task"] == task]
+            rows = common.summarize(mine)
+            comps = comparisons(mine, task)
+            result[f"{noise}/{task}"] = {"summary": rows, "comparisons": comps}
+            lines += [f"## {task}, {noise} demos", "", common.markdown_table(rows), ""]
+            lines += ["| CQN-AS | vs | runs | IQM difference [95% CI] | P(improvement) [95% CI] |",
+                      "| --- | --- | --- | --- | --- |"]  # fmt: skip
+            for c in comps:
+                d, p = c["iqm_diff"], c["p_improve"]
+                lines.append(f"| {c['a']} | {c['b']} | {c['n'][0]} + {c['n'][1]} | {d[0]:+.2f} [{d[1]:+.2f}, "
+                             f"{d[2]:+.2f}] | {p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}] |")  # fmt: skip
+            plot_curves(curves(mine, task), records_dir / f"curves_{noise}_{task}.png", f"{task}, {noise}")
+            lines += ["", f"![curves](curves_{noise}_{task}.png)", ""]
+        plot_profiles(records, records_dir / f"profiles_{noise}.png", noise)
+        lines += [f"![profiles](profiles_{noise}.png)", ""]
+    common.write_text(records_dir / "summary.md", "\n".join(lines) + "\n")
+    common.write_json(records_dir / "summary.json", result)
+    print("\n".join(lines))
+    return result
+
+
+def plot_curves(by_method: dict, path: Path, title: str) -> None:
+    with common.figure(path) as (_, [ax]):
+        for method, (steps, iqm, ci) in by_method.items():
+            if len(steps) == 1:  # offline-only (ACT): one evaluation, drawn as a level
+                ax.axhline(iqm[0], ls="--", lw=1, label=f"{method} (offline only)")
+                ax.axhspan(ci[0, 0], ci[1, 0], alpha=0.1)
+                continue
+            ax.plot(steps, iqm, marker="o", ms=3, label=method)
+            ax.fill_between(steps, ci[0], ci[1], alpha=0.2)
+        ax.set_xlabel("online env steps")
+        ax.set_ylabel("IQM success (95% CI)")
+        ax.set_ylim(0, 1.05)
+        ax.set_title(title, fontsize=9)
+        ax.legend(fontsize=7)
+
+
+def plot_profiles(records: list[dict], path: Path, noise: str) -> None:
+    """Performance profiles over tasks x seeds (rliable): fraction of runs with final success > tau."""
+    from cqnas_lerobot.stats import performance_profiles
+
+    tasks = list(dict.fromkeys(r["task"] for r in records))
+    scores = {}
+    for method in dict.fromkeys(r["method"] for r in records):
+        per_task = [_scores(records, method, t) for t in tasks]
+        n = min(len(s) for s in per_task)
+        if n:
+            scores[method] = np.stack([s[:n] for s in per_task])
+    if not scores:
+        return
+    taus = np.linspace(0, 1, 21)
+    profiles, bands = performance_profiles(scores, taus, n_boot=500)
+    with common.figure(path) as (_, [ax]):
+        for method, prof in profiles.items():
+            ax.plot(taus, prof, label=method)
+            ax.fill_between(taus, bands[method][0], bands[method][1], alpha=0.2)
+        ax.set_xlabel("final success rate tau")
+        ax.set_ylabel("fraction of runs > tau")
+        ax.set_title(f"performance profiles, {noise} demos, tasks {tasks}", fontsize=9)
+        ax.legend(fontsize=7)
+
+
+if __name__ == "__main__":
+    main()
