@@ -13,9 +13,7 @@ from pathlib import Path
 import draccus
 
 from cqnas_lerobot.batch_layout import ACTION, OBS_STATE, REWARD, SUCCESS
-
-SUCCESS_FROM = ("auto", "column", "reward", "all", "episodes")
-REWARD_FROM = ("success", "column")
+from cqnas_lerobot.data.labels import LabelRule
 
 
 @dataclass
@@ -34,14 +32,16 @@ class DatasetConfig:
         fps: If set, must equal the dataset's fps (guards against training on the wrong data).
         episodes: Load only these episode indices (None: all).
         success_from: Which episodes are successful (the demo flag; the sparse reward lands on their last
-            frame). "auto": `success_key` if the dataset has it, else `reward_key` (any reward > 0), else
-            "all". "column": any True in `success_key`. "reward": any reward > `success_threshold`.
-            "all": every episode (typical for teleoperated demos without labels). "episodes": exactly
-            `success_episodes`.
+            frame). "auto": `success_key` if the dataset has it, else `reward_key` (any reward >
+            `success_threshold`), else "all". "column": any True in `success_key`. "reward": any reward >
+            `success_threshold`. "all": every episode (typical for teleoperated demos without labels).
+            "episodes": exactly `success_episodes`. The rule is cqnas_lerobot/data/labels.py; under
+            lerobot-train the policy applies the same one (`--policy.success_from` etc., same names).
         success_episodes: Episode indices for success_from="episodes".
         success_threshold: Reward above which an episode counts as successful for success_from="reward".
         reward_from: "success": sparse reward 1 on the last frame of successful episodes, 0 elsewhere
-            (CQN-AS's labelling). "column": use `reward_key` as stored.
+            (CQN-AS's labelling). "column": use `reward_key` as stored. Either way the last frame of a
+            successful episode is terminal.
         require_demos: Raise if no episode is successful (the demo sampler would be empty).
         action_margin: Fraction of the demo action range added on each side of [min, max] before the
             policy scales actions to [-1, 1] (RLBench used 0.2).
@@ -70,19 +70,15 @@ class DatasetConfig:
     video_backend: str | None = None
 
     def __post_init__(self):
-        if self.success_from not in SUCCESS_FROM:
-            raise ValueError(f"DatasetConfig.success_from='{self.success_from}': use one of {SUCCESS_FROM}")
-        if self.success_from == "episodes" and not self.success_episodes:
-            raise ValueError(
-                "DatasetConfig.success_episodes is empty: give the successful episode indices "
-                "with success_from='episodes'"
-            )
-        if self.reward_from not in REWARD_FROM:
-            raise ValueError(f"DatasetConfig.reward_from='{self.reward_from}': use one of {REWARD_FROM}")
+        self.label_rule.check("DatasetConfig.")
         if self.action_margin < 0:
             raise ValueError(f"DatasetConfig.action_margin={self.action_margin} must be >= 0 (e.g. 0.2)")
         if self.max_cache_gb <= 0:
             raise ValueError(f"DatasetConfig.max_cache_gb={self.max_cache_gb} must be > 0")
+
+    @property
+    def label_rule(self) -> LabelRule:
+        return LabelRule.of(self)
 
     @property
     def image_hw(self) -> tuple[int, int] | None:

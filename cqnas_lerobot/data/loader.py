@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from cqnas_lerobot.batch_layout import ACTION, OBS_IMAGE, OBS_IMAGES_PREFIX, OBS_STATE
+from cqnas_lerobot.data import labels
 from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.data.sampler import EpisodeBuffer
 
@@ -37,8 +38,8 @@ class OfflineData:
     repo_id: str
     fps: int
     actions: np.ndarray  # [N, A] float32, raw
-    rewards: np.ndarray  # [N] float32, labelled (see DatasetConfig.reward_from)
-    dones: np.ndarray  # [N] bool, terminal success (last frame of a successful episode)
+    rewards: np.ndarray  # [N] float32, labelled by cqnas_lerobot/data/labels.py (DatasetConfig.reward_from)
+    dones: np.ndarray  # [N] bool, terminal: the last frame of a successful episode
     episode_index: np.ndarray  # [E] the dataset's episode indices
     episode_lengths: np.ndarray  # [E]
     episode_success: np.ndarray  # [E] bool, the demo flag
@@ -255,21 +256,9 @@ def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
             )
         cam_hw[cam] = shape[1:] if chw else shape[:2]
 
-    if cfg.success_from == "column" and cfg.success_key not in features:
-        raise DatasetValidationError(
-            f"{repo}: DatasetConfig.success_from='column' but the dataset has no '{cfg.success_key}' column: use "
-            f"success_from='all' or 'episodes' (or set success_key)"
-        )
-    if cfg.reward_from == "column" and cfg.reward_key not in features:
-        raise DatasetValidationError(
-            f"{repo}: DatasetConfig.reward_from='column' but the dataset has no '{cfg.reward_key}' column: use "
-            f"reward_from='success' (sparse success reward)"
-        )
-    if cfg.success_from == "reward" and cfg.reward_key not in features:
-        raise DatasetValidationError(
-            f"{repo}: DatasetConfig.success_from='reward' but the dataset has no '{cfg.reward_key}' column: use "
-            f"success_from='all' or 'episodes'"
-        )
+    rule = cfg.label_rule
+    if (why := rule.missing_column(features, "DatasetConfig.")) is not None:
+        raise DatasetValidationError(f"{repo}: {why}")
 
     # ── episodes ──
     all_eps = list(range(meta.total_episodes))
@@ -351,36 +340,22 @@ def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
             )
         _check_finite(repo, cfg.state_key, states, frame_ep)
 
-    # ── success and reward labelling ──
+    # ── success and reward labelling: the rule of cqnas_lerobot/data/labels.py ──
     starts = ep_first.astype(np.int64)
     ends = starts + ep_counts
-    success_from = cfg.success_from
-    if success_from == "auto":
-        success_from = (
-            "column" if cfg.success_key in features else "reward" if cfg.reward_key in features else "all"
-        )
-    if success_from == "column":
-        col = _column(table, cfg.success_key, n).reshape(n).astype(bool)
-        success = np.logical_or.reduceat(col, starts)
-    elif success_from == "reward":
-        col = _column(table, cfg.reward_key, n).reshape(n).astype(np.float32)
-        success = np.maximum.reduceat(col, starts) > cfg.success_threshold
-    elif success_from == "all":
-        success = np.ones(len(starts), bool)
-    else:
-        success = np.isin(ep_ids, cfg.success_episodes)
-    if cfg.require_demos and not success.any():
-        raise DatasetValidationError(
-            f"{repo}: no successful episode (success_from='{success_from}') but demos are required: use "
-            f"success_from='all' or 'episodes', or require_demos=false"
-        )
-    dones = np.zeros(n, bool)
-    dones[ends[success] - 1] = True
-    if cfg.reward_from == "column":
+    column_max = {
+        key: np.maximum.reduceat(_column(table, key, n).reshape(n, -1).max(1).astype(np.float32), starts)
+        for key in rule.columns_read(features)
+    }
+    success = labels.episode_success(rule, features, ep_ids, column_max)
+    if rule.require_demos and not success.any():
+        raise DatasetValidationError(f"{repo}: {labels.no_demo_message(rule, features, 'DatasetConfig.')}")
+    is_last = np.zeros(n, bool)
+    is_last[ends - 1] = True
+    rewards, dones = labels.sparse_labels(np.repeat(success, ep_counts), is_last)
+    if rule.reward_from == "column":
         rewards = _column(table, cfg.reward_key, n).reshape(n).astype(np.float32)
         _check_finite(repo, cfg.reward_key, rewards, frame_ep)
-    else:
-        rewards = dones.astype(np.float32)
 
     # ── pixels: decode each camera once into the uint8 cache ──
     images: dict[str, np.ndarray] = {}

@@ -7,6 +7,7 @@ from lerobot.configs.types import FeatureType
 from lerobot.optim import AdamWConfig
 
 from cqnas_lerobot import batch_layout
+from cqnas_lerobot.data.labels import LabelRule
 
 BACKUPS = ("one_step", "n_step", "chunked")
 EXECUTIONS = ("temporal_ensemble", "open_loop", "first_action")
@@ -54,12 +55,26 @@ class CQNASConfig(PreTrainedConfig):
         temporal_ensemble_m: Ensemble weight exp(-m * i), i = 0 the oldest prediction.
         action_margin: Widens the action min/max stats by this fraction of the range on each side before
             MIN_MAX scaling to [-1, 1] (0 default, 0.2 RLBench).
-        demo_from_episode_success: Under lerobot-train (no "demo" key in the batch) flag samples of episodes
-            whose `demo_success_key` max is > 0 (from the dataset's per-episode stats) as demos; False, or no
-            stats: every sample is a demo.
-        demo_success_key: Per-episode statistic that marks success ("next.success", else "next.reward").
+        demo_from_episode_success, demo_success_key: Legacy, ignored (kept so that config.json files written
+            before `success_from` existed still load): the labelling fields below decide.
         use_bf16_autocast: Run the networks under bfloat16 autocast (large speed-up on CPUs with AMX and on
             GPUs); losses and the GRU state stay float32. Off by default: float32 is the reference.
+
+    Reward and success labels under lerobot-train (cqnas_lerobot/data/labels.py; the same fields, names and
+    rule as cqnas-train's `--dataset.*`, which cqnas-train copies here). lerobot-train gives the policy the
+    dataset metadata (episode boundaries, per-episode stats); the policy labels each sample from it, so a
+    dataset without reward or success columns trains unchanged:
+        success_from: Which episodes are successful demonstrations (the demo flag of the margin / dominance
+            losses). "auto": `success_key` if the dataset has it, else `reward_key` (as "reward"), else
+            "all". "column": any `success_key` > 0. "reward": any `reward_key` > `success_threshold`.
+            "all": every episode (teleoperated demos). "episodes": exactly `success_episodes`.
+        success_episodes: Episode indices for success_from="episodes".
+        success_threshold: Reward above which an episode is successful for success_from="reward".
+        reward_from: "success": reward 1 at the last frame of a successful episode, 0 elsewhere (CQN-AS's
+            sparse reward); "column": `reward_key` as stored (under lerobot-train it must be next.reward,
+            the only reward column LeRobot windows). The last frame of a successful episode is terminal.
+        success_key, reward_key: The columns success_from / reward_from read.
+        require_demos: Refuse a dataset in which no episode is successful.
     """
 
     frame_stack: int = 4
@@ -99,6 +114,14 @@ class CQNASConfig(PreTrainedConfig):
     demo_from_episode_success: bool = True
     demo_success_key: str = batch_layout.SUCCESS
     use_bf16_autocast: bool = False
+
+    success_from: str = "auto"
+    success_episodes: list[int] = field(default_factory=list)
+    success_threshold: float = 0.0
+    reward_from: str = "success"
+    success_key: str = batch_layout.SUCCESS
+    reward_key: str = batch_layout.REWARD
+    require_demos: bool = True
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
@@ -143,10 +166,15 @@ class CQNASConfig(PreTrainedConfig):
             raise ValueError("`action_margin`, `random_shift_pad` and `exploration_std` must be >= 0.")
         if self.use_dominance_loss and not self.use_distributional:
             self.use_dominance_loss = False  # the dominance loss compares return distributions: C51 only
+        self.label_rule.check("--policy.")
         if self.normalization_mapping.get("ACTION") is not NormalizationMode.MIN_MAX:
             raise ValueError(
                 "CQN-AS discretises actions in [-1, 1]: keep normalization_mapping ACTION=MIN_MAX."
             )
+
+    @property
+    def label_rule(self) -> LabelRule:
+        return LabelRule.of(self)
 
     @property
     def horizon(self) -> int:

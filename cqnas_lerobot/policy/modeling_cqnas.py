@@ -6,7 +6,6 @@ action scaled to [-1, 1]); acting keeps its own frame-stack history, since envir
 
 import copy
 from collections import deque
-from pathlib import Path
 
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
@@ -15,6 +14,7 @@ from torch import Tensor
 from cqnas_lerobot import batch_layout as bl
 from cqnas_lerobot.policy import c51, codec, losses
 from cqnas_lerobot.policy.configuration_cqnas import CQNASConfig
+from cqnas_lerobot.policy.dataset_labels import DatasetLabeller
 from cqnas_lerobot.policy.networks import ConvEncoder, Critic, random_shift
 from cqnas_lerobot.policy.temporal_ensemble import TemporalEnsembler
 
@@ -42,8 +42,10 @@ class CQNASPolicy(PreTrainedPolicy):
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.register_buffer("support", c51.make_support(c.v_min, c.v_max, c.atoms), persistent=False)
         self.register_buffer("level_ids", torch.arange(c.levels), persistent=False)
-        # Per-episode demo flags for lerobot-train batches (they carry episode_index, not "demo").
-        self.register_buffer("episode_is_demo", episode_success_flags(config, dataset_meta), persistent=False)
+        # Reward / terminal / demo labels of lerobot-train batches from the dataset metadata (labels.py's rule).
+        self.labeller = DatasetLabeller(
+            config.label_rule, config.horizon, dataset_meta, [bl.ACTION, *self.state_keys]
+        )
         self._explore = False
         self.reset()
 
@@ -78,6 +80,7 @@ class CQNASPolicy(PreTrainedPolicy):
 
     # ------------------------------------------------------------------------------------------- training
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        batch = self.label_rewards(batch)
         cfg, s, h = self.config, self.config.frame_stack, self.config.horizon
         action = batch[bl.ACTION].clamp(-1.0, 1.0)  # [N, K, D]
         idx = codec.encode(action, cfg.levels, cfg.bins).movedim(0, 1)  # [N, L, K, D]
@@ -251,16 +254,17 @@ class CQNASPolicy(PreTrainedPolicy):
             out.append(best)
         return torch.stack(out, dim=1)
 
+    def label_rewards(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """lerobot-train batches (they carry `index`) get next.reward / next.done / demo from the dataset
+        metadata by the rule of cqnas_lerobot/data/labels.py; cqnas-train's batches come labelled."""
+        return self.labeller(batch)
+
     def demo_flags(self, batch: dict[str, Tensor]) -> Tensor:
-        """batch["demo"] when present (our samplers); else per-episode success from the dataset metadata
-        (lerobot-train); with neither, every sample counts as a demo (offline data assumed successful)."""
+        """batch["demo"] (our samplers, or label_rewards under lerobot-train); without it every sample
+        counts as a demo (offline data assumed successful)."""
         if bl.DEMO in batch:
             return batch[bl.DEMO].bool().view(-1)
-        n = batch[bl.ACTION].shape[0]
-        if self.episode_is_demo.numel() and "episode_index" in batch:
-            ep = batch["episode_index"].long().view(-1).clamp(0, self.episode_is_demo.numel() - 1)
-            return self.episode_is_demo[ep]
-        return torch.ones(n, dtype=torch.bool, device=batch[bl.ACTION].device)
+        return torch.ones(batch[bl.ACTION].shape[0], dtype=torch.bool, device=batch[bl.ACTION].device)
 
     def next_obs_is_pad(self, batch: dict[str, Tensor], slot: int) -> Tensor | None:
         for key in self.state_keys + self.image_keys:
@@ -282,33 +286,3 @@ def gather_bins(logits: Tensor, idx: Tensor) -> Tensor:
 def chosen_q(chosen: Tensor, support: Tensor, distributional: bool) -> float:
     with torch.no_grad():
         return (c51.expected_q(chosen, support) if distributional else chosen[..., 0]).mean().item()
-
-
-def episode_success_flags(config: CQNASConfig, dataset_meta) -> Tensor:
-    """[num_episodes] bool: episode counts as a demo when max(next.success) > 0 (else max(next.reward) > 0).
-
-    Read from the per-episode stats in <root>/meta/episodes/*.parquet (LeRobotDatasetMetadata.episodes drops
-    the stats columns). Empty when unknown (no metadata, no such stats or the switch off): then every sample
-    of a lerobot-train batch is treated as a demo.
-    """
-    root = getattr(dataset_meta, "root", None)
-    if not config.demo_from_episode_success or root is None:
-        return torch.zeros(0, dtype=torch.bool)
-    import pyarrow.parquet as pq
-
-    files = sorted((Path(root) / "meta" / "episodes").glob("*/*.parquet"))
-    if not files:
-        return torch.zeros(0, dtype=torch.bool)
-    schema = pq.read_schema(files[0]).names
-    for key in (config.demo_success_key, bl.SUCCESS, bl.REWARD):
-        column = f"stats/{key}/max"
-        if column in schema:
-            index, values = [], []
-            for f in files:
-                table = pq.read_table(f, columns=["episode_index", column]).to_pydict()
-                index += table["episode_index"]
-                values += [float(max(v)) if isinstance(v, list) else float(v) for v in table[column]]
-            flags = torch.zeros(max(index) + 1, dtype=torch.bool)
-            flags[torch.tensor(index)] = torch.tensor(values) > 0
-            return flags
-    return torch.zeros(0, dtype=torch.bool)

@@ -67,6 +67,20 @@ def check_env_matches_dataset(env_cfg, inputs: dict) -> None:
         )
 
 
+def copy_label_rule(dataset_cfg, policy_cfg) -> None:
+    """The exported policy records how its data was labelled (the same fields label lerobot-train batches)."""
+    for name in (
+        "success_from",
+        "success_threshold",
+        "reward_from",
+        "success_key",
+        "reward_key",
+        "require_demos",
+    ):
+        setattr(policy_cfg, name, getattr(dataset_cfg, name))
+    policy_cfg.success_episodes = list(dataset_cfg.success_episodes)
+
+
 class Trainer:
     """Holds the run's state; `update()` is one gradient step, `run()` the whole offline-to-online run."""
 
@@ -90,7 +104,9 @@ class Trainer:
             self.data = load_dataset(cfg.dataset)
         if not pcfg.input_features:
             pcfg.input_features, pcfg.output_features = dataset_features(self.data)
-        check_env_matches_dataset(cfg.env, pcfg.input_features)
+        copy_label_rule(cfg.dataset, pcfg)
+        if cfg.uses_env:
+            check_env_matches_dataset(cfg.env, pcfg.input_features)
         self.device = self.accelerator.device
         # The policy's processor owns normalisation (and the action margin), as under lerobot-train.
         stats = policy_stats(self.data, action_margin=0.0)
@@ -141,6 +157,11 @@ class Trainer:
     # ---------------------------------------------------------------------------------- eval & checkpoint
     def evaluate(self, phase: str, final: bool = False) -> dict:
         cfg = self.cfg
+        if not cfg.eval_episodes:  # offline-only run without an env: a row that says so, nothing run
+            row = {"phase": phase, "update": self.state["update"], "env_step": self.state["env_step"],
+                   "success_rate": None, "episodes": 0}  # fmt: skip
+            self.state["evals"].append(row)
+            return row
         if getattr(self, "eval_envs", None) is None:
             self.eval_envs = make_vector_env(cfg.eval_n_envs, cfg.async_envs, **cfg.env.gym_kwargs)
         self.policy.eval()
@@ -273,7 +294,10 @@ class Trainer:
                 row["final"] = True
                 self.log.evals(s["evals"], s["update"])
                 self.save()
-                log.info("offline phase: success %.2f over %d episodes", row["success_rate"], row["episodes"])
+                if row["episodes"]:
+                    log.info(
+                        "offline phase: success %.2f over %d episodes", row["success_rate"], row["episodes"]
+                    )
 
     def online_phase(self) -> None:
         cfg, s = self.cfg, self.state
@@ -345,7 +369,7 @@ class Trainer:
         cfg, s = self.cfg, self.state
         final = {e["phase"]: e for e in s["evals"] if e.get("final")}
         summary = {
-            "task": cfg.env.task,
+            "task": cfg.env.task if cfg.uses_env else None,  # offline-only without an env: none
             "dataset": cfg.dataset.root or cfg.dataset.repo_id,
             "episodes": int(len(self.data.episode_lengths)),
             "demos": int(self.data.episode_success.sum()),

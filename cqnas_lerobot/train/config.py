@@ -37,7 +37,9 @@ class CQNASTrainConfig:
     n_envs / async_envs: parallel online envs (gymnasium AsyncVectorEnv when async and n_envs > 1).
     warmup_steps: uniformly random online actions before the policy acts (0: the paper with demos).
     eval_freq: evaluate every this many updates offline / env steps online (0: only at phase ends).
-    eval_episodes: episodes per evaluation; eval_n_envs: envs stepping them in parallel.
+    eval_episodes: episodes per evaluation; eval_n_envs: envs stepping them in parallel. 0 (with
+        --online_steps=0): an offline-only run that needs no env at all (no evaluation, no env check), for a
+        dataset whose environment cqnas-train cannot run; evaluate the export elsewhere (lerobot-eval).
     video_episodes: evaluation episodes written to an mp4 at each phase end (0: none).
     save_freq: checkpoint every this many updates offline / env steps online (0: only at phase ends).
     log_freq: log losses every this many updates.
@@ -79,6 +81,11 @@ class CQNASTrainConfig:
             self.policy = PreTrainedConfig.from_pretrained(policy_path, cli_overrides=overrides)
             self.policy.pretrained_path = Path(policy_path)
 
+    @property
+    def uses_env(self) -> bool:
+        """False for an offline-only run without evaluation (--online_steps=0 --eval_episodes=0)."""
+        return self.online_steps > 0 or self.eval_episodes > 0
+
     def validate(self) -> None:
         if self.policy is None:
             raise ValueError("no policy: pass --policy.type=cqnas or --policy.path=<folder or hub id>")
@@ -87,8 +94,13 @@ class CQNASTrainConfig:
         for name in ("offline_steps", "online_steps", "warmup_steps", "eval_freq", "save_freq"):
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name}={getattr(self, name)} must be >= 0")
-        if self.batch_size < 1 or self.n_envs < 1 or self.eval_episodes < 1 or self.utd_ratio <= 0:
-            raise ValueError("--batch_size, --n_envs and --eval_episodes must be >= 1 and --utd_ratio > 0")
+        if self.batch_size < 1 or self.n_envs < 1 or self.eval_episodes < 0 or self.utd_ratio <= 0:
+            raise ValueError("--batch_size and --n_envs must be >= 1, --eval_episodes >= 0, --utd_ratio > 0")
+        if self.eval_episodes == 0 and self.online_steps > 0:
+            raise ValueError(
+                f"--eval_episodes=0 (no env) but --online_steps={self.online_steps}: online fine-tuning needs "
+                f"the env; pass --online_steps=0 for an offline-only run, or --eval_episodes >= 1"
+            )
         if self.policy.push_to_hub and not self.policy.repo_id:
             raise ValueError(
                 "--policy.push_to_hub=true needs --policy.repo_id=<user/name> (or push_to_hub=false)"

@@ -60,10 +60,8 @@ def test_batch_without_demos_and_episode_flags():
     batch[bl.DEMO][:] = False
     loss, info = policy.forward(batch)
     assert torch.isfinite(loss) and info["margin_loss"] == 0.0
-    del batch[bl.DEMO]  # lerobot-train: no demo key, no metadata -> all demos
+    del batch[bl.DEMO]  # no demo key, no metadata -> all demos
     assert policy.demo_flags(batch).all()
-    policy.episode_is_demo = torch.tensor([True, False] * 4)
-    assert policy.demo_flags(batch).tolist() == [True, False] * 4
 
 
 @pytest.mark.parametrize("execution", ["temporal_ensemble", "open_loop", "first_action"])
