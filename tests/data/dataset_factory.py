@@ -26,12 +26,14 @@ def write_dataset(
     rewards: bool = False,
     success_episodes: tuple[int, ...] = (),
     nan_action_at: tuple[int, int] | None = None,
+    action_range: tuple[float, float] | None = None,
     fps: int = 10,
     seed: int = 0,
 ) -> Path:
     """Episodes with the given lengths. State/action values encode (episode, frame) so windows are checkable:
     state[..., 0] = 100 * episode + frame. With rewards=True, writes next.reward/next.done/next.success with
-    success on the last frame of `success_episodes`."""
+    success on the last frame of `success_episodes`. With `action_range` (low, high), actions are uniform in it
+    (e.g. joint targets in [-3, 3]) instead."""
     rng = np.random.default_rng(seed)
     features: dict = {"action": {"dtype": action_dtype, "shape": (action_dim,), "names": None}}
     if state_dim is not None:
@@ -52,6 +54,8 @@ def write_dataset(
         for i in range(length):
             frame: dict = {"task": "open the thing"}
             act = np.full(action_dim, 100 * ep + i, dtype=np.float64) + rng.normal(size=action_dim) * 0.01
+            if action_range is not None:
+                act = rng.uniform(*action_range, size=action_dim)
             if nan_action_at == (ep, i):
                 act[0] = np.nan
             frame["action"] = act.astype(action_dtype)
