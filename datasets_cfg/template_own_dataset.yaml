@@ -14,7 +14,9 @@ action_key: action
 fps: null
 # Only these episodes (null: all). Episodes shorter than 2 frames must be left out.
 episodes: null
-# Which episodes are successful demos (they get the demo flag and a sparse reward 1 on their last frame):
+# Which episodes are successful demos (they get the demo flag and a sparse reward 1 on their last frame).
+# The rule is cqnas_lerobot/data/labels.py; lerobot-train --policy.type=cqnas takes the same fields as
+# --policy.success_from=... etc. and labels its batches the same way (datasets_cfg/README.md).
 #   auto     - next.success if the dataset has it, else next.reward (> success_threshold), else all
 #   column   - any True in `success_key`
 #   reward   - any `reward_key` value above success_threshold
@@ -23,7 +25,8 @@ episodes: null
 success_from: all
 success_episodes: []
 success_threshold: 0.0
-# "success": CQN-AS's sparse success reward; "column": use `reward_key` as stored.
+# "success": CQN-AS's sparse success reward; "column": use `reward_key` as stored. Either way the last frame
+# of a successful episode is terminal.
 reward_from: success
 reward_key: next.reward
 success_key: next.success

@@ -37,7 +37,8 @@ class CQNASConfig(PreTrainedConfig):
         feature_dim: Width of the image and state feature projections (Linear, LayerNorm, Tanh).
         hidden_dim: Width of the critic MLP and GRU (512 paper pixels, 1024 humanoid state runs).
         image_mlp_layers: [Linear 512, LN, SiLU] layers before the image projection (0 in the paper).
-        image_size: Square size the encoder expects; the preprocessor resizes camera frames to it.
+        image_size: Square size the encoder expects (>= 16); the preprocessor resizes every camera to it, so
+            cameras of any size and aspect train unchanged (a 64x64 camera is resized to 84x84 by default).
         random_shift_pad: DrQ random-shift augmentation in pixels (0 disables); training only.
         gamma: Discount.
         backup: "one_step" (paper), "n_step" (R = n-step sum, bootstrap from s_{t+n}) or "chunked"
@@ -146,6 +147,10 @@ class CQNASConfig(PreTrainedConfig):
         for name in positive:
             if getattr(self, name) < 1:
                 raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}.")
+        if self.image_size < 16:
+            raise ValueError(
+                f"`image_size` must be >= 16 (the encoder halves it four times), got {self.image_size}."
+            )
         if self.bins < 2:
             raise ValueError(f"`bins` must be >= 2 to discretise actions, got {self.bins}.")
         if self.use_distributional and (self.atoms < 2 or self.v_max <= self.v_min):
