@@ -85,6 +85,8 @@ def check_finite(dataset_meta, keys: list[str]) -> None:
 def check_batch_finite(batch: dict[str, Tensor], keys: list[str]) -> None:
     """The same error at a step, for data the construction could not check (no stats): one sync per step."""
     present = [k for k in keys if isinstance(batch.get(k), Tensor)]
+    if not present:
+        return
     flags = torch.stack(
         [torch.isfinite(batch[k]).reshape(len(batch[k]), -1).all(1) for k in present]
     )  # [keys, N]

@@ -99,3 +99,18 @@ def test_reward_less_dataset_gets_sparse_success_rewards(random_dataset):
     ends = np.asarray(meta.episodes["dataset_to_index"]) - 1
     assert np.flatnonzero(labelled[bl.REWARD][:, 0].numpy()).tolist() == ends.tolist()
     assert labelled[bl.DEMO].all() and labelled[bl.DONE][:, 0].sum() == len(ends)
+
+
+def test_nan_in_a_batch_is_refused_naming_key_and_episode(random_dataset):
+    """Data the stats did not catch (e.g. a dataset without per-episode stats): the step refuses it, in one
+    line, instead of LeRobot's cryptic `index -9223372036854775808 is out of bounds`."""
+    root, _, meta, batches = random_dataset
+    batch = dict(batches["n_step"])
+    batch[bl.OBS_STATE] = batch[bl.OBS_STATE].clone()
+    batch[bl.OBS_STATE][-1, 0, 1] = float("inf")
+    policy = CQNASPolicy(policy_config(meta), dataset_meta=meta)
+    last_episode = int(batch["episode_index"][-1])
+    with pytest.raises(
+        ValueError, match=rf"'observation.state' has NaN/inf values in episodes \[{last_episode}\]"
+    ):
+        policy.forward(batch)
