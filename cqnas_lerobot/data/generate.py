@@ -8,6 +8,8 @@ Each frame t holds observation.state / observation.images.<camera> (or observati
 `lerobot_format`), the executed action a_t, next.reward (the env's sparse success reward after a_t),
 next.done and next.success. Failed episodes are kept (next.success marks them) unless keep_failed=false.
 Ctrl-C / SIGTERM: the current episode is discarded, the finished ones are finalised into a valid dataset.
+Killed (kill -9, power loss): the complete episodes stay readable; rerunning with the same arguments continues
+from the next episode (see partial.py), and so does a rerun with a larger num_episodes on a finished one.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ import draccus
 import numpy as np
 
 from cqnas_lerobot.batch_layout import ACTION, DONE, OBS_IMAGE, OBS_IMAGES_PREFIX, OBS_STATE, REWARD, SUCCESS
+from cqnas_lerobot.cli_errors import SETUP_ERRORS, UserError, report, run_reporting
+from cqnas_lerobot.data import partial
 from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.data.noise import HumanNoise, action_jerk, get_preset
 
@@ -33,7 +37,7 @@ logger = logging.getLogger(__name__)
 
 @dataclass
 class GenerateConfig:
-    """What to generate. `dataset` names the output (repo_id, root: must not exist) and is the same
+    """What to generate. `dataset` names the output (repo_id, root: new, or one this command left unfinished) and is the same
     section the loader reads, so one preset file serves `cqnas-datagen` and `DatasetConfig.from_file`.
 
     Args:
@@ -157,11 +161,8 @@ def generate(cfg: GenerateConfig) -> dict:
 
     task = resolve_task(cfg.task)
     root = Path(cfg.dataset.root) if cfg.dataset.root else HF_LEROBOT_HOME / cfg.dataset.repo_id
-    if root.exists():
-        raise FileExistsError(
-            f"output root {root} already exists; LeRobot only writes a new dataset folder: choose another "
-            f"--dataset.root (or --dataset.repo_id) or delete it"
-        )
+    config = asdict(cfg)
+    progress = check_existing_output(root, cfg, config)
     noise_cfg = get_preset(cfg.noise, cfg.noise_scale)
     if cfg.skill_range is not None:
         noise_cfg.skill_range = list(cfg.skill_range)
@@ -180,21 +181,34 @@ def generate(cfg: GenerateConfig) -> dict:
     )
     state_dim = env.observation_space["agent_pos"].shape[0]
     noise = HumanNoise(noise_cfg, action_dim=4)
-    ds = LeRobotDataset.create(
-        cfg.dataset.repo_id,
-        fps=env.fps,
-        features=dataset_features(cfg, state_dim),
-        root=root,
-        robot_type=cfg.robot_type,
-        use_videos=cfg.use_videos,
-    )
     max_attempts = cfg.max_attempts or (cfg.num_episodes if cfg.keep_failed else 5 * cfg.num_episodes)
-    episodes: list[dict] = []
-    attempts = 0
+    if progress is not None:
+        removed = partial.restore_complete_episodes(root, progress)
+        ds = LeRobotDataset.resume(cfg.dataset.repo_id, root=root)
+        episodes, attempts = list(progress["episodes"]), progress["attempts"]
+        print(
+            f"cqnas-datagen: continuing {root}: {len(episodes)} of {cfg.num_episodes} episodes complete"
+            + (f" (removed {len(removed)} files of the interrupted episode)" if removed else "")
+            + f", next seed {cfg.seed + attempts}",
+            flush=True,
+        )
+    else:
+        ds = LeRobotDataset.create(
+            cfg.dataset.repo_id,
+            fps=env.fps,
+            features=dataset_features(cfg, state_dim),
+            root=root,
+            robot_type=cfg.robot_type,
+            use_videos=cfg.use_videos,
+        )
+        episodes, attempts = [], 0
+    chunk_settings = ds.meta.get_chunk_settings()
+    partial.one_file_per_episode(ds)
     t0 = time.time()
     interrupted = None
     with _StopFlag() as stop:
-        bar = tqdm(total=cfg.num_episodes, desc=f"{task} [{cfg.noise}]", unit="ep", dynamic_ncols=True)
+        bar = tqdm(total=cfg.num_episodes, initial=len(episodes), desc=f"{task} [{cfg.noise}]", unit="ep",
+                   dynamic_ncols=True)  # fmt: skip
         try:
             while len(episodes) < cfg.num_episodes and attempts < max_attempts and stop.signum is None:
                 ep_seed = cfg.seed + attempts
@@ -239,6 +253,8 @@ def generate(cfg: GenerateConfig) -> dict:
                         "jerk": action_jerk(np.asarray(actions)),
                     }
                 )
+                partial.close_episode_files(ds)  # complete on disk now, so a kill -9 keeps it (partial.py)
+                partial.write_progress(root, config, episodes, attempts, complete=False)
                 bar.update(1)
                 bar.set_postfix(success=f"{np.mean([e['success'] for e in episodes]):.2f}")
         finally:
@@ -246,12 +262,17 @@ def generate(cfg: GenerateConfig) -> dict:
             interrupted = stop.signum
             if ds.has_pending_frames():
                 ds.clear_episode_buffer()
+            done = (len(episodes) >= cfg.num_episodes or attempts >= max_attempts) and not interrupted
+            if done:
+                ds.meta.update_chunk_settings(**chunk_settings)  # LeRobot's file sizes for later writers
             ds.finalize()
             env.close()
+            if episodes and sys.exc_info()[0] is None:
+                partial.write_progress(root, config, episodes, attempts, complete=done)
 
     if not episodes:
         shutil.rmtree(root, ignore_errors=True)
-        raise RuntimeError(
+        raise UserError(
             f"no episode was finished{' before the interrupt' if interrupted else ''}; removed the empty {root}"
         )
     summary = {
@@ -271,7 +292,13 @@ def generate(cfg: GenerateConfig) -> dict:
     print(
         f"wrote {len(episodes)} episodes to {root}: success {summary['success_rate']:.2f}, "
         f"mean length {summary['mean_length']:.1f}, action jerk {summary['mean_jerk']:.3f}, "
-        f"{summary['seconds']} s" + (f" (stopped by {summary['interrupted']})" if interrupted else "")
+        f"{summary['seconds']} s"
+        + (
+            f" (stopped by {summary['interrupted']} after {len(episodes)} of {cfg.num_episodes} episodes: "
+            f"{partial.UNFINISHED_FIX})"
+            if interrupted
+            else ""
+        )
     )
     if cfg.summary_path:
         Path(cfg.summary_path).parent.mkdir(parents=True, exist_ok=True)
@@ -281,14 +308,44 @@ def generate(cfg: GenerateConfig) -> dict:
     return summary
 
 
+def check_existing_output(root: Path, cfg: GenerateConfig, config: dict) -> dict | None:
+    """None for a new dataset; the progress record of one this command left unfinished (to continue);
+    a one-line refusal for anything else (the folder is never touched then)."""
+    if not root.exists():
+        return None
+    progress = partial.read_progress(root)
+    if progress is None:
+        raise FileExistsError(
+            f"output root {root} already exists and is not a dataset cqnas-datagen can continue (no "
+            f"{partial.PROGRESS_FILE}): choose another --dataset.root (or --dataset.repo_id) or delete it"
+        )
+    done = len(progress["episodes"])
+    if progress["complete"] and cfg.num_episodes <= progress["config"]["num_episodes"]:
+        raise FileExistsError(
+            f"{root} is already a finished dataset of {done} episodes: choose another --dataset.root, or pass "
+            f"--num_episodes larger than {done} (and its other arguments) to add episodes to it"
+        )
+    if changes := partial.config_changes(progress["config"], config):
+        was = ", ".join(f"--{k}={progress['config'].get(k)}" for k in changes)
+        raise ValueError(
+            f"{root} was started with other arguments ({was}): rerun with those to continue it, or choose "
+            f"another --dataset.root"
+        )
+    if not done:  # nothing was finished: start it again from scratch (nothing is lost)
+        shutil.rmtree(root)
+        return None
+    return progress
+
+
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
-    cfg = draccus.parse(config_class=GenerateConfig, args=argv)
+    cfg = run_reporting(
+        lambda: draccus.parse(config_class=GenerateConfig, args=argv), "cqnas-datagen", SETUP_ERRORS
+    )
     try:
         summary = generate(cfg)
-    except (FileExistsError, ValueError, RuntimeError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+    except SETUP_ERRORS as e:
+        return report(e, "cqnas-datagen")
     if summary["interrupted"]:
         return 130 if summary["interrupted"] == "SIGINT" else 143
     return 0

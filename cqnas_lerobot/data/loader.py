@@ -19,6 +19,7 @@ import numpy as np
 
 from cqnas_lerobot.batch_layout import ACTION, OBS_IMAGE, OBS_IMAGES_PREFIX, OBS_STATE
 from cqnas_lerobot.data.dataset_config import DatasetConfig
+from cqnas_lerobot.data.partial import UNFINISHED_FIX, unfinished_note
 from cqnas_lerobot.data.sampler import EpisodeBuffer
 
 logger = logging.getLogger(__name__)
@@ -187,6 +188,25 @@ def _decode_video_into(
         )
 
 
+def _not_found_message(cfg: DatasetConfig, err: Exception) -> str:
+    """Why LeRobot could not open the dataset; a local root is never about the hub."""
+    if not cfg.root:
+        return (
+            f"DatasetConfig.repo_id='{cfg.repo_id}': no LeRobot v3 dataset found at $HF_LEROBOT_HOME/"
+            f"{cfg.repo_id} or on the hub ({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})"
+            f"; check repo_id (or set root to a local dataset)"
+        )
+    root = Path(cfg.root)
+    if not root.exists():
+        return f"DatasetConfig.root='{root}' does not exist: check --dataset.root (or make it with cqnas-datagen)"
+    if not (root / "meta" / "info.json").is_file():
+        return f"DatasetConfig.root='{root}' is not a LeRobot v3 dataset (no meta/info.json): check --dataset.root"
+    return (
+        f"DatasetConfig.root='{root}' is an unfinished LeRobot v3 dataset (its writer stopped before "
+        f"finalize(): meta/episodes or a data file is missing or incomplete): {UNFINISHED_FIX}"
+    )
+
+
 def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
     """Open `cfg`'s dataset with LeRobot, validate it against `cfg`, decode its cameras into memory."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
@@ -194,11 +214,9 @@ def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
     try:
         meta = LeRobotDatasetMetadata(cfg.repo_id, root=cfg.root)
     except Exception as e:  # noqa: BLE001 - re-raised with the fix
-        where = cfg.root if cfg.root else f"$HF_LEROBOT_HOME/{cfg.repo_id} or the hub"
-        raise DatasetValidationError(
-            f"DatasetConfig.repo_id='{cfg.repo_id}' root={cfg.root!r}: no LeRobot v3 dataset found at {where} "
-            f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); check root / repo_id"
-        ) from e
+        raise DatasetValidationError(_not_found_message(cfg, e)) from e
+    if cfg.root and (note := unfinished_note(Path(cfg.root))):
+        logger.warning("%s", note)
     repo = cfg.repo_id
     features = meta.features
 

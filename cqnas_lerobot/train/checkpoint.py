@@ -4,6 +4,9 @@
                             target critic, processors), training_state.pt (optimizer, RNG states,
                             counters, eval history), online_buffer.npz
 <run>/checkpoints/last      -> the newest complete one (a symlink switched atomically)
+
+Only the newest `keep` are kept (each holds the whole online buffer): older ones are renamed to a hidden
+name first, then deleted, so a kill mid-deletion never leaves a partial folder that looks like a checkpoint.
 """
 
 from __future__ import annotations
@@ -38,7 +41,14 @@ def restore_rng_state(state: dict, np_rng: np.random.Generator) -> None:
 
 
 def save_checkpoint(
-    run_dir: Path, tag: str, policy, preprocessor, postprocessor, train_state: dict, buffer_arrays: dict
+    run_dir: Path,
+    tag: str,
+    policy,
+    preprocessor,
+    postprocessor,
+    train_state: dict,
+    buffer_arrays: dict,
+    keep: int = 0,
 ) -> Path:
     root = Path(run_dir) / "checkpoints"
     root.mkdir(parents=True, exist_ok=True)
@@ -56,12 +66,38 @@ def save_checkpoint(
     link_tmp.unlink(missing_ok=True)
     link_tmp.symlink_to(tag)
     os.replace(link_tmp, root / "last")
+    if keep:
+        prune_checkpoints(root, keep)
     return final
+
+
+def checkpoint_folders(root: Path) -> list[Path]:
+    """Complete checkpoints, oldest first (tags are zero-padded update_envstep counters)."""
+    return sorted(
+        p for p in root.iterdir() if p.is_dir() and not p.is_symlink() and not p.name.startswith(".")
+    )
+
+
+def prune_checkpoints(root: Path, keep: int) -> None:
+    current = (root / "last").resolve()
+    for old in checkpoint_folders(root)[:-keep]:
+        if old.resolve() == current:
+            continue
+        doomed = root / f".deleting-{old.name}"
+        os.replace(old, doomed)
+        shutil.rmtree(doomed, ignore_errors=True)
+    for leftover in root.glob(".deleting-*"):  # from a kill during an earlier deletion
+        shutil.rmtree(leftover, ignore_errors=True)
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:
     last = Path(run_dir) / "checkpoints" / "last"
     return last.resolve() if last.exists() else None
+
+
+def load_counters(checkpoint: Path) -> dict:
+    """The run's counters and evaluation history in a checkpoint (update, env_step, evals, ...)."""
+    return torch.load(checkpoint / STATE_FILE, weights_only=False)["state"]
 
 
 def load_training_state(checkpoint: Path) -> tuple[dict, dict[str, np.ndarray]]:

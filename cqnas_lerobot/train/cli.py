@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from pathlib import Path
 
@@ -26,25 +27,29 @@ import numpy as np
 import torch
 from accelerate import Accelerator
 from accelerate.utils import DistributedDataParallelKwargs
-from lerobot.configs import FeatureType, PolicyFeature, parser
+from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.policies.factory import make_pre_post_processors
 from lerobot.utils.random_utils import set_seed
 from lerobot.utils.utils import init_logging
 from tqdm import tqdm
 
 from cqnas_lerobot.batch_layout import ACTION, DEMO, OBS_STATE
+from cqnas_lerobot.cli_errors import SETUP_ERRORS, UserError, run_reporting
 from cqnas_lerobot.data.loader import OfflineData, load_dataset, policy_stats
 from cqnas_lerobot.envs.vector import make_vector_env
 from cqnas_lerobot.policy import CQNASPolicy
 from cqnas_lerobot.train import checkpoint as ckpt
+from cqnas_lerobot.train.cli_args import parse_train_config
 from cqnas_lerobot.train.config import TRAIN_CONFIG_NAME, CQNASTrainConfig
 from cqnas_lerobot.train.evaluate import evaluate
 from cqnas_lerobot.train.export import export_policy, push_policy
 from cqnas_lerobot.train.replay import ReplayMixer, buffer_arrays, buffer_from_arrays, empty_like
+from cqnas_lerobot.train.resume import reopen_phases
 from cqnas_lerobot.train.rollout import Actor, EpisodeRecord, rollout_step
 from cqnas_lerobot.train.run_log import RunLog
 
-log = logging.getLogger("cqnas-train")
+PROG = "cqnas-train"
+log = logging.getLogger(PROG)
 
 
 def dataset_features(data: OfflineData) -> tuple[dict, dict]:
@@ -174,6 +179,7 @@ class Trainer:
             self.post,
             train_state,
             buffer_arrays(self.replay.online),
+            keep=self.cfg.keep_checkpoints,
         )
 
     def restore(self, checkpoint: Path) -> None:
@@ -195,7 +201,7 @@ class Trainer:
 
     # ----------------------------------------------------------------------------------------- the run
     def run(self) -> dict:
-        cfg, s = self.cfg, self.state
+        cfg = self.cfg
         if self.is_main:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             with open(self.run_dir / TRAIN_CONFIG_NAME, "w") as f, draccus.config_type("json"):
@@ -204,10 +210,8 @@ class Trainer:
                 self.run_dir, draccus.encode(cfg), cfg.tensorboard, cfg.wandb, cfg.wandb_project
             )
         self.accelerator.wait_for_everyone()  # every process resumes from the same checkpoint
-        if cfg.resume and (last := ckpt.latest_checkpoint(self.run_dir)) is not None:
-            self.restore(last)
-            log.info("resumed from %s at update %d, env step %d", last, s["update"], s["env_step"])
-            s = self.state
+        if cfg.resume:
+            self.resume()
         self.offline_phase()
         if self.data_parallel:
             self.check_replicas_equal()
@@ -219,6 +223,29 @@ class Trainer:
             )  # one actor loop: plain updates, no all-reduce
         self.online_phase()
         return self.finish()
+
+    def resume(self) -> None:
+        """Continue from the last checkpoint (config.validate checked it exists and fits the budgets, or that
+        a fresh start was asked for): restore, reopen a finished phase whose budget grew, and cut the logs back
+        to the checkpoint so no row is repeated."""
+        last = ckpt.latest_checkpoint(self.run_dir)
+        if last is not None:
+            self.restore(last)
+        s = self.state
+        reopened = reopen_phases(s, self.cfg)
+        if self.is_main:
+            dropped = self.log.cut_back(s["update"], s["evals"])
+            if last is None:
+                log.info(
+                    "no checkpoint in %s: starting from scratch (--allow_fresh_start=true)", self.run_dir
+                )
+            else:
+                log.info(
+                    "resumed from %s at update %d, env step %d, %d online episodes%s%s",
+                    last, s["update"], s["env_step"], s["online_episodes"],
+                    f"; dropped {dropped} metrics rows logged after it" if dropped else "",
+                    f"; extending the finished {' and '.join(reopened)} phase to the new budget" if reopened else "",
+                )  # fmt: skip
 
     def check_replicas_equal(self) -> None:
         """After the data-parallel phase every process must hold the same weights (DDP averages the gradients
@@ -259,7 +286,7 @@ class Trainer:
             while s["update"] < cfg.offline_steps:
                 info = self.update()
                 bar.update(1)
-                if self.is_main and s["update"] % cfg.log_freq == 0:
+                if self.is_main and (s["update"] % cfg.log_freq == 0 or s["update"] == cfg.offline_steps):
                     ups = (s["update"] - n0) / (time.perf_counter() - t0)
                     procs = self.accelerator.num_processes  # each samples its own batch (DDP)
                     self.log.metrics({"phase": "offline", "update": s["update"], "updates_per_s": ups,
@@ -306,7 +333,7 @@ class Trainer:
             while due >= 1.0:
                 info = self.update()
                 due -= 1.0
-            if info is not None and s["update"] % cfg.log_freq == 0:
+            if info is not None and (s["update"] % cfg.log_freq == 0 or s["env_step"] >= cfg.online_steps):
                 sps = (s["env_step"] - e0) / (time.perf_counter() - t0)
                 self.log.metrics({"phase": "online", "update": s["update"], "env_step": s["env_step"],
                                   "env_steps_per_s": sps, "online_episodes": s["online_episodes"],
@@ -378,27 +405,33 @@ class Trainer:
         return summary
 
 
-def train(cfg: CQNASTrainConfig) -> dict:
-    """The whole run for a config (the CLI, tests and experiments all come through here)."""
+def prepare(cfg: CQNASTrainConfig) -> Trainer:
+    """Everything before the first update: checks (bad input fails here, in seconds), dataset, policy."""
     cfg.validate()
+    if int(os.environ.get("RANK", "0")) == 0:  # the run folder first, so a long run can be found at once
+        print(f"cqnas-train: run folder {cfg.output_dir}", flush=True)
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
     set_seed(cfg.seed)
-    summary = Trainer(cfg).run()
+    return Trainer(cfg)
+
+
+def train(cfg: CQNASTrainConfig) -> dict:
+    """The whole run for a config (the CLI, tests and experiments all come through here)."""
+    summary = prepare(cfg).run()
     if summary:  # the other processes of a multi-GPU launch return an empty summary
         print(json.dumps(summary, indent=2))
     return summary
 
 
-def _cli(cfg: CQNASTrainConfig) -> dict:
-    return train(cfg)
-
-
-_cli.__annotations__ = {"cfg": CQNASTrainConfig}  # parser.wrap reads the real class, not the string
-
-
 def main() -> None:
-    parser.wrap()(_cli)()
+    """Bad input ends with one line naming the field and the fix (the last line printed, exit code 1);
+    a failure inside training keeps its traceback (a bug), unless it is a UserError (e.g. the hub push)."""
+    cfg = run_reporting(parse_train_config, PROG, SETUP_ERRORS)
+    trainer = run_reporting(lambda: prepare(cfg), PROG, SETUP_ERRORS)
+    summary = run_reporting(trainer.run, PROG, (UserError,))
+    if summary:
+        print(json.dumps(summary, indent=2))
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from lerobot.configs.policies import PreTrainedConfig
 
 from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
+from cqnas_lerobot.train.resume import check_resume
 
 TRAIN_CONFIG_NAME = "train_config.json"
 
@@ -27,7 +28,11 @@ class CQNASTrainConfig:
     env: the Meta-World task used online and for evaluation; its keys must match the dataset's.
     policy: `--policy.type=cqnas` (+ dotted overrides) or `--policy.path=<folder or hub id>`.
     output_dir: run folder (checkpoints/, policy/, logs, plots); must not exist unless resuming.
-    resume: continue the run in `output_dir` from its last checkpoint.
+    resume: continue the run in `output_dir` from its last checkpoint (refused when there is none). A finished
+        run resumed with a larger `online_steps` (or, before any online step, `offline_steps`) trains on to
+        the new budget; a budget below what the checkpoint already ran is refused.
+    allow_fresh_start: with `resume`, start from scratch in `output_dir` when it holds no checkpoint yet (a
+        job relaunched by a scheduler) instead of refusing.
     seed: seeds torch, numpy and the online envs; evaluation uses seeds from `eval_seed` on (held out).
     offline_steps: gradient updates on the demonstrations only (BC + Q pretraining).
     online_steps: environment steps of online fine-tuning (summed over the parallel envs).
@@ -40,6 +45,8 @@ class CQNASTrainConfig:
     eval_episodes: episodes per evaluation; eval_n_envs: envs stepping them in parallel.
     video_episodes: evaluation episodes written to an mp4 at each phase end (0: none).
     save_freq: checkpoint every this many updates offline / env steps online (0: only at phase ends).
+    keep_checkpoints: newest checkpoints kept in <run>/checkpoints (each holds the online replay buffer);
+        older ones are deleted after a new one is complete (0: keep all).
     log_freq: log losses every this many updates.
     tensorboard: also write tensorboard event files (needs the tensorboard package).
     wandb / wandb_project: also log to Weights & Biases in offline mode (needs wandb).
@@ -52,6 +59,7 @@ class CQNASTrainConfig:
     output_dir: Path | None = None
     job_name: str = "cqnas"
     resume: bool = False
+    allow_fresh_start: bool = False
     seed: int = 1000
     offline_steps: int = 2000
     online_steps: int = 2000
@@ -66,6 +74,7 @@ class CQNASTrainConfig:
     eval_seed: int = 100_000
     video_episodes: int = 2
     save_freq: int = 0
+    keep_checkpoints: int = 2
     log_freq: int = 50
     tensorboard: bool = False
     wandb: bool = False
@@ -84,7 +93,14 @@ class CQNASTrainConfig:
             raise ValueError("no policy: pass --policy.type=cqnas or --policy.path=<folder or hub id>")
         if self.policy.type != "cqnas":
             raise ValueError(f"--policy.type={self.policy.type}: cqnas-train trains only --policy.type=cqnas")
-        for name in ("offline_steps", "online_steps", "warmup_steps", "eval_freq", "save_freq"):
+        for name in (
+            "offline_steps",
+            "online_steps",
+            "warmup_steps",
+            "eval_freq",
+            "save_freq",
+            "keep_checkpoints",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name}={getattr(self, name)} must be >= 0")
         if self.batch_size < 1 or self.n_envs < 1 or self.eval_episodes < 1 or self.utd_ratio <= 0:
@@ -101,6 +117,8 @@ class CQNASTrainConfig:
             raise FileExistsError(
                 f"--output_dir={self.output_dir} already exists: pick a new one, or pass --resume=true"
             )
+        if self.resume:
+            check_resume(self)  # before any work: a checkpoint exists and the budgets fit it
 
     @classmethod
     def __get_path_fields__(cls) -> list[str]:

@@ -49,10 +49,25 @@ class RunLog:
             f.write(json.dumps(row) + "\n")
         self._external(row, step)
 
-    def evals(self, history: list[dict], step: int) -> None:
+    def cut_back(self, update: int, history: list[dict]) -> int:
+        """On resume: drop the metrics rows logged after the checkpoint's `update` (they are logged again) and
+        rewrite eval.jsonl from the checkpoint's history. Returns the number of metrics rows dropped."""
+        rows = read_jsonl(self.metrics_path)
+        kept = [r for r in rows if r.get("update", 0) <= update]
+        if len(kept) != len(rows):
+            write_jsonl_atomic(self.metrics_path, kept)
+        if history:
+            self.evals(history, update, external=False)
+        else:
+            self.eval_path.unlink(missing_ok=True)
+            (self.dir / "learning_curve.png").unlink(missing_ok=True)
+        return len(rows) - len(kept)
+
+    def evals(self, history: list[dict], step: int, external: bool = True) -> None:
         write_jsonl_atomic(self.eval_path, history)
         last = history[-1]
-        self._external({f"eval/{k}": v for k, v in last.items() if isinstance(v, int | float)}, step)
+        if external:
+            self._external({f"eval/{k}": v for k, v in last.items() if isinstance(v, int | float)}, step)
         plot_learning_curve(history, self.dir / "learning_curve.png")
 
     def _external(self, row: dict, step: int) -> None:
