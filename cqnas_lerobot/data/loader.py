@@ -19,7 +19,7 @@ import numpy as np
 
 from cqnas_lerobot.batch_layout import ACTION, OBS_IMAGE, OBS_IMAGES_PREFIX, OBS_STATE
 from cqnas_lerobot.data.dataset_config import DatasetConfig
-from cqnas_lerobot.data.partial import UNFINISHED_FIX, unfinished_note
+from cqnas_lerobot.data.partial import UNFINISHED_FIX, read_progress, unfinished_note
 from cqnas_lerobot.data.sampler import EpisodeBuffer
 
 logger = logging.getLogger(__name__)
@@ -201,9 +201,12 @@ def _not_found_message(cfg: DatasetConfig, err: Exception) -> str:
         return f"DatasetConfig.root='{root}' does not exist: check --dataset.root (or make it with cqnas-datagen)"
     if not (root / "meta" / "info.json").is_file():
         return f"DatasetConfig.root='{root}' is not a LeRobot v3 dataset (no meta/info.json): check --dataset.root"
+    if read_progress(root) is not None:  # cqnas-datagen was killed while it wrote an episode
+        return f"DatasetConfig.root='{root}' is an unfinished cqnas-datagen dataset: {UNFINISHED_FIX}"
     return (
-        f"DatasetConfig.root='{root}' is an unfinished LeRobot v3 dataset (its writer stopped before "
-        f"finalize(): meta/episodes or a data file is missing or incomplete): {UNFINISHED_FIX}"
+        f"DatasetConfig.root='{root}' is an unfinished LeRobot v3 dataset (its writer was stopped before "
+        f"finalize(), so meta/episodes or a data file cannot be read): write it again into a new root "
+        f"(cqnas-datagen keeps the complete episodes of a killed run and continues when rerun)"
     )
 
 

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import draccus
 
+from cqnas_lerobot.cli_errors import UserError
+
 CARD = """---
 library_name: lerobot
 tags: [lerobot, cqnas, robotics, reinforcement-learning, metaworld]
@@ -59,9 +61,11 @@ def export_policy(out_dir: Path, policy, preprocessor, postprocessor, train_cfg,
 
 
 def push_policy(folder: Path, repo_id: str, private: bool | None = None) -> str:
-    """Upload the exported folder with huggingface_hub; a clear error when the hub cannot be reached."""
+    """Upload the exported folder with huggingface_hub. When the hub cannot be reached (offline mode, no
+    network, no token, refused), one line says where the export is and the command that pushes it later."""
+    import httpx
     from huggingface_hub import HfApi
-    from huggingface_hub.errors import HfHubHTTPError, OfflineModeIsEnabled
+    from huggingface_hub.errors import HfHubHTTPError, LocalTokenNotFoundError, OfflineModeIsEnabled
 
     try:
         api = HfApi()
@@ -72,9 +76,10 @@ def push_policy(folder: Path, repo_id: str, private: bool | None = None) -> str:
             repo_type="model",
             commit_message="Upload CQN-AS policy (cqnas-train)",
         )
-    except (OfflineModeIsEnabled, HfHubHTTPError, OSError) as err:
-        raise RuntimeError(
-            f"push to the hub as '{repo_id}' failed ({type(err).__name__}: {err}); the policy is safe at "
-            f"{folder}: push it later with `huggingface-cli upload {repo_id} {folder}` once online"
+    except (OfflineModeIsEnabled, LocalTokenNotFoundError, HfHubHTTPError, httpx.HTTPError, OSError) as err:
+        reason = str(err).splitlines()[0] if str(err) else ""
+        raise UserError(
+            f"push to the hub as '{repo_id}' failed ({type(err).__name__}: {reason}); the export is on disk at "
+            f"{folder}: push it later with `hf upload {repo_id} {folder}` (after `hf auth login`, online)"
         ) from err
     return f"https://huggingface.co/{repo}"

@@ -128,9 +128,12 @@ def test_kill_9_during_online_phase_then_resume(reach_state_dataset, tmp_path):
     last = out / "checkpoints" / "last"
     deadline = time.time() + 240
     while time.time() < deadline and proc.poll() is None:
+        # killed once a metrics row was logged after the checkpoint (the resume must not repeat it)
         if last.exists() and int(last.resolve().name.split("_")[1]) >= 120:
-            break
-        time.sleep(0.5)
+            logged = [m["update"] for m in read_jsonl(out / "metrics.jsonl")]
+            if logged and logged[-1] > int(last.resolve().name.split("_")[0]):
+                break
+        time.sleep(0.2)
     assert proc.poll() is None, proc.stdout.read()
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
@@ -159,6 +162,11 @@ def test_kill_9_during_online_phase_then_resume(reach_state_dataset, tmp_path):
     )
     output, _ = resumed.communicate(timeout=300)
     assert resumed.returncode == 0, output
+    assert f"at update {before['update']}, env step {before['env_step']}" in output  # the restored counters
+    updates = [m["update"] for m in read_jsonl(out / "metrics.jsonl")]
+    assert updates == sorted(set(updates)), updates  # cut back to the checkpoint: no row repeated
+    kept = [p for p in (out / "checkpoints").iterdir() if not p.name.startswith(".") and p.name != "last"]
+    assert len(kept) == 2  # keep_checkpoints=2 (each holds the online buffer)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["online_steps"] == before["env_step"] + 40
     assert summary["updates"] == before["update"] + 40  # utd 1: the counter continued, no restart
@@ -203,6 +211,7 @@ def test_two_process_offline_phase_then_online_on_main(reach_state_dataset, tmp_
         "--dataset.success_from=column", "--env.task=reach-v3", "--env.obs_type=state", "--env.episode_length=60",
         "--policy.type=cqnas", *[f"--policy.{k}={v}" for k, v in TINY_POLICY.items()],
         f"--output_dir={out}", "--offline_steps=20", "--online_steps=60", "--save_freq=10", "--eval_freq=10",
+        "--keep_checkpoints=0",
         "--batch_size=8", "--eval_episodes=1", "--video_episodes=0", "--log_freq=5",
     ]  # fmt: skip
     env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1")
