@@ -18,9 +18,9 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.data.generate import GenerateConfig, generate
 from cqnas_lerobot.data.loader import DatasetValidationError, load_dataset
-from cqnas_lerobot.data.partial import PROGRESS_FILE
 
 ARGS = dict(task="reach-v3", noise="noisy", obs_type="state", max_episode_steps=40, seed=7)
+PROGRESS_FILE = "meta/cqnas_datagen_progress.json"  # what cqnas-datagen records after each episode
 ENV = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1", MUJOCO_GL="egl")
 
 

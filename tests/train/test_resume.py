@@ -6,7 +6,6 @@ import json
 
 import pytest
 
-from cqnas_lerobot.cli_errors import UserError
 from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
 from cqnas_lerobot.policy import CQNASConfig
 from cqnas_lerobot.train.cli import train
@@ -40,7 +39,7 @@ def small_config(dataset, out, **overrides) -> CQNASTrainConfig:
 def test_resume_without_checkpoint_is_refused_before_any_work(reach_state_dataset, tmp_path):
     typo = tmp_path / "rnu"
     with pytest.raises(
-        UserError, match=r"--resume=true but .*rnu/checkpoints holds no checkpoint.*--allow_fresh_start"
+        RuntimeError, match=r"--resume=true but .*rnu/checkpoints holds no checkpoint.*--allow_fresh_start"
     ):
         train(small_config(reach_state_dataset, typo, resume=True))
     assert not typo.exists()  # nothing was written
@@ -71,6 +70,6 @@ def test_finished_run_is_extended_to_a_larger_budget(reach_state_dataset, tmp_pa
     assert checkpoints == ["0000031_0000025", "0000036_0000030"]  # keep_checkpoints=2
 
     # a budget below what the run already did is refused, and its config keeps the true budget
-    with pytest.raises(UserError, match="--online_steps=10 is below the 30 online env steps"):
+    with pytest.raises(RuntimeError, match="--online_steps=10 is below the 30 online env steps"):
         train(small_config(reach_state_dataset, out, resume=True, online_steps=10))
     assert json.loads((out / "train_config.json").read_text())["online_steps"] == 30
