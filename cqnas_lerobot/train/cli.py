@@ -16,6 +16,7 @@ main process and the others stop after the offline checkpoint.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import time
@@ -28,20 +29,28 @@ from accelerate import Accelerator
 from accelerate.utils import DistributedDataParallelKwargs
 from lerobot.configs import FeatureType, PolicyFeature, parser
 from lerobot.policies.factory import make_pre_post_processors
+from lerobot.utils.import_utils import register_third_party_plugins
 from lerobot.utils.random_utils import set_seed
 from lerobot.utils.utils import init_logging
 from tqdm import tqdm
 
 from cqnas_lerobot.batch_layout import ACTION, DEMO, OBS_STATE
 from cqnas_lerobot.data.loader import OfflineData, load_dataset, policy_stats
-from cqnas_lerobot.envs.vector import make_vector_env
+from cqnas_lerobot.envs.lerobot_envs import env_processors, make_online_envs
 from cqnas_lerobot.policy import CQNASPolicy
 from cqnas_lerobot.train import checkpoint as ckpt
 from cqnas_lerobot.train.config import TRAIN_CONFIG_NAME, CQNASTrainConfig
 from cqnas_lerobot.train.evaluate import evaluate
 from cqnas_lerobot.train.export import export_policy, push_policy
+from cqnas_lerobot.train.preflight import (
+    FeatureMismatchError,
+    check_env_matches,
+    check_policy_matches_dataset,
+    dataset_schema,
+    probe_env_features,
+)
 from cqnas_lerobot.train.replay import ReplayMixer, buffer_arrays, buffer_from_arrays, empty_like
-from cqnas_lerobot.train.rollout import Actor, EpisodeRecord, rollout_step
+from cqnas_lerobot.train.rollout import Actor, EpisodeRecord, observe, rollout_step
 from cqnas_lerobot.train.run_log import RunLog
 
 log = logging.getLogger("cqnas-train")
@@ -57,14 +66,19 @@ def dataset_features(data: OfflineData) -> tuple[dict, dict]:
     return inputs, {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=tuple(data.actions.shape[1:]))}
 
 
-def check_env_matches_dataset(env_cfg, inputs: dict) -> None:
-    env_keys = {v for k, v in env_cfg.features_map.items() if k != ACTION}
-    if env_keys != set(inputs):
-        raise ValueError(
-            f"the env gives {sorted(env_keys)} but the policy reads {sorted(inputs)}: set --env.obs_type / "
-            f"--env.cameras / --env.state_type / --env.pixels_as_dict to match the dataset "
-            f"(or --dataset.camera_keys / --dataset.state_key to match the env)"
-        )
+def checkpoint_on_error(phase):
+    """An exception (or Ctrl-C) after work began leaves a checkpoint of the state reached: `--resume=true`
+    continues from it instead of from the last periodic one (or from nothing)."""
+
+    @functools.wraps(phase)
+    def run_phase(self, *args, **kwargs):
+        try:
+            return phase(self, *args, **kwargs)
+        except (Exception, KeyboardInterrupt):
+            self.save_after_error()
+            raise
+
+    return run_phase
 
 
 class Trainer:
@@ -86,11 +100,17 @@ class Trainer:
         init_logging(
             accelerator=self.accelerator
         )  # INFO on the main process's console (lerobot-train's setup)
+        # The env's processors and episode rules are lerobot-eval's, whatever --env.type (envs/lerobot_envs.py).
+        self.env_pre, self.env_post = env_processors(cfg.env, pcfg)
+        self.envs = self.eval_envs = None
+        if (schema := dataset_schema(cfg.dataset)) is not None:
+            self.check_features(*schema)  # from the metadata: refused before a frame is decoded
         with self.accelerator.main_process_first():  # a hub dataset is downloaded once, then read by all
             self.data = load_dataset(cfg.dataset)
+        if schema is None:
+            self.check_features(*dataset_features(self.data))
         if not pcfg.input_features:
             pcfg.input_features, pcfg.output_features = dataset_features(self.data)
-        check_env_matches_dataset(cfg.env, pcfg.input_features)
         self.device = self.accelerator.device
         # The policy's processor owns normalisation (and the action margin), as under lerobot-train.
         stats = policy_stats(self.data, action_margin=0.0)
@@ -101,7 +121,11 @@ class Trainer:
             self.policy = CQNASPolicy(pcfg, dataset_stats=stats)
             self.pre, self.post = make_pre_post_processors(pcfg, dataset_stats=stats)
         self.policy.to(self.device).train()
-        self.actor = Actor(self.policy, self.pre, self.post)
+        frame_shapes, _ = dataset_features(self.data)  # the replay stores env frames at the dataset's size
+        self.actor = Actor(
+            self.policy, self.pre, self.post, self.env_pre, self.env_post,
+            {k: tuple(f.shape) for k, f in frame_shapes.items()},
+        )  # fmt: skip
         self.optimizer = pcfg.get_optimizer_preset().build(self.policy.get_optim_params())
         self.grad_clip = pcfg.get_optimizer_preset().grad_clip_norm
         # `model` is what the update calls: the DDP wrapper in a multi-process offline phase, else the policy.
@@ -113,7 +137,70 @@ class Trainer:
         self.rng = np.random.default_rng(cfg.seed)
         self.state = {"update": 0, "env_step": 0, "online_episodes": 0, "online_successes": 0, "evals": []}
         self._own_random_streams()
-        self.envs = None
+
+    def _make_envs(self, n_envs: int):
+        cfg = self.cfg
+        sparse = cfg.dataset.reward_from != "column"  # the online reward is labelled as the dataset's
+        return make_online_envs(cfg.env, n_envs, cfg.async_envs, cfg.max_episode_steps, sparse)
+
+    def check_features(self, inputs: dict, outputs: dict) -> None:
+        """Dataset vs policy (its config), then vs one real reset of the evaluation env (kept for the
+        evaluations): each mismatch is refused with one line naming both shapes and the flag."""
+        cfg, t0 = self.cfg, time.perf_counter()
+        if cfg.policy.input_features:
+            check_policy_matches_dataset(cfg.policy, inputs, outputs)
+        if not self.is_main:  # only the main process acts in an env
+            return
+        env_name = f"--env.type={cfg.env.type} --env.task={cfg.env.task}"
+        try:
+            self.eval_envs = self._make_envs(cfg.eval_n_envs)
+            shapes = probe_env_features(
+                self.eval_envs, lambda obs, tasks: observe(obs, tasks, self.env_pre), cfg.eval_seed
+            )
+        except Exception as e:  # noqa: BLE001 - re-raised as one line with the fix
+            if self.eval_envs is not None:
+                self.eval_envs.close()
+            first = (str(e).strip().splitlines() or [type(e).__name__])[0].rstrip(".")
+            raise FeatureMismatchError(
+                f"the env ({env_name}) fails at its first reset: {type(e).__name__}: {first}: fix the --env.* "
+                f"options (cqnas-train --env.type={cfg.env.type} --help)"
+            ) from e
+        try:
+            check_env_matches(cfg.env, shapes, inputs, outputs)
+        except FeatureMismatchError:
+            self.eval_envs.close()
+            raise
+        self.action_space = self.eval_envs.single_action_space
+        log.info("dataset, policy and env agree on keys and shapes (%.1f s)", time.perf_counter() - t0)
+
+    @functools.cached_property
+    def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The env's action box, widened to the demonstrations' range where they go beyond it (gym-aloha
+        declares [-1, 1] but executes the joint targets its datasets hold); unbounded dims get the range."""
+        space, acts = self.action_space, self.data.actions
+        low = np.broadcast_to(np.asarray(getattr(space, "low", -np.inf), np.float32), space.shape)
+        high = np.broadcast_to(np.asarray(getattr(space, "high", np.inf), np.float32), space.shape)
+        low = np.where(np.isfinite(low), np.minimum(low, acts.min(0)), acts.min(0)).astype(np.float32)
+        high = np.where(np.isfinite(high), np.maximum(high, acts.max(0)), acts.max(0)).astype(np.float32)
+        return low, high
+
+    def random_actions(self, n: int) -> np.ndarray:
+        low, high = self.action_bounds
+        return self.rng.uniform(low, high, (n, len(low))).astype(np.float32)
+
+    def save_after_error(self) -> None:
+        s = self.state
+        if not self.is_main or (s["update"] == 0 and s["env_step"] == 0):
+            return
+        try:
+            path = self.save()
+        except Exception:  # noqa: BLE001 - the original error is what the user must see
+            log.exception("could not save a checkpoint after the error")
+            return
+        log.error(
+            "stopped by an error at update %d, env step %d: the state reached is saved in %s (continue it "
+            "with --resume=true)", s["update"], s["env_step"], path,
+        )  # fmt: skip
 
     def _own_random_streams(self) -> None:
         """Each process draws its own batches and augmentations; process 0 keeps the single-process streams
@@ -141,8 +228,8 @@ class Trainer:
     # ---------------------------------------------------------------------------------- eval & checkpoint
     def evaluate(self, phase: str, final: bool = False) -> dict:
         cfg = self.cfg
-        if getattr(self, "eval_envs", None) is None:
-            self.eval_envs = make_vector_env(cfg.eval_n_envs, cfg.async_envs, **cfg.env.gym_kwargs)
+        if self.eval_envs is None:
+            self.eval_envs = self._make_envs(cfg.eval_n_envs)
         self.policy.eval()
         video = self.run_dir / "videos" / f"{phase}_final.mp4" if final and cfg.video_episodes else None
         # Its own torch RNG (the greedy tie-break draws from it): reproducible, and training's stream is kept.
@@ -250,6 +337,7 @@ class Trainer:
     def _phase_done(self, phase: str) -> bool:
         return any(e["phase"] == phase and e.get("final") for e in self.state["evals"])
 
+    @checkpoint_on_error
     def offline_phase(self) -> None:
         cfg, s = self.cfg, self.state
         if not self._phase_done("offline"):
@@ -275,12 +363,13 @@ class Trainer:
                 self.save()
                 log.info("offline phase: success %.2f over %d episodes", row["success_rate"], row["episodes"])
 
+    @checkpoint_on_error
     def online_phase(self) -> None:
         cfg, s = self.cfg, self.state
         if cfg.online_steps == 0 or self._phase_done("online"):
             return
         n = cfg.n_envs
-        self.envs = make_vector_env(n, cfg.async_envs, **cfg.env.gym_kwargs)
+        self.envs = self._make_envs(n)
         # A resumed run restarts its envs (an unfinished episode is not in the checkpoint) on fresh seeds.
         obs, _ = self.envs.reset(seed=cfg.seed + 7919 * (s["online_episodes"] + 1))
         self.actor.reset()
@@ -289,12 +378,13 @@ class Trainer:
         t0, e0, due = time.perf_counter(), s["env_step"], 0.0
         last_success = next((e["success_rate"] for e in reversed(s["evals"])), float("nan"))
         while s["env_step"] < cfg.online_steps:
+            batch = self.actor.observe(obs, self.envs.tasks)
             if s["env_step"] < cfg.warmup_steps:
-                actions = self.rng.uniform(-1, 1, (n, 4)).astype(np.float32)
+                actions = self.random_actions(n)
             else:
-                actions = self.actor(obs, explore=True)
-            actions = np.clip(actions, -1.0, 1.0)  # store what the env executes
-            obs, finished, done = rollout_step(self.envs, obs, actions, records)
+                actions = self.actor.act(batch, explore=True)
+            actions = np.clip(actions, *self.action_bounds)  # store what the env executes
+            obs, finished, done = rollout_step(self.envs, obs, actions, records, self.actor.frames(batch))
             for _, record, success in finished:
                 self.store_episode(record, success)
             if done.any():
@@ -369,7 +459,7 @@ class Trainer:
         videos = sorted((self.run_dir / "videos").glob("*.mp4")) if (self.run_dir / "videos").exists() else []
         summary["videos"] = [str(v) for v in videos]
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-        for envs in (self.envs, getattr(self, "eval_envs", None)):
+        for envs in (self.envs, self.eval_envs):
             if envs is not None:
                 envs.close()
         self.log.close()
@@ -398,6 +488,7 @@ _cli.__annotations__ = {"cfg": CQNASTrainConfig}  # parser.wrap reads the real c
 
 
 def main() -> None:
+    register_third_party_plugins()  # a user's `lerobot_env_*` package registers its --env.type (as lerobot-eval)
     parser.wrap()(_cli)()
 
 

@@ -16,6 +16,7 @@ from lerobot.configs.policies import PreTrainedConfig
 
 from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
+from cqnas_lerobot.envs.lerobot_envs import AnyEnvConfig
 
 TRAIN_CONFIG_NAME = "train_config.json"
 
@@ -24,7 +25,9 @@ TRAIN_CONFIG_NAME = "train_config.json"
 class CQNASTrainConfig:
     """Args:
     dataset: the demonstrations (a LeRobot v3 dataset: repo id and/or local root, key mapping).
-    env: the Meta-World task used online and for evaluation; its keys must match the dataset's.
+    env: the env used online and for evaluation: any LeRobot env type (`--env.type=cqnas_metaworld`, the
+        default, or LeRobot's `metaworld`, `aloha`, ..., or a `lerobot_env_*` plugin's), built and processed
+        as lerobot-eval builds it. Its keys and shapes must match the dataset's (checked before training).
     policy: `--policy.type=cqnas` (+ dotted overrides) or `--policy.path=<folder or hub id>`.
     output_dir: run folder (checkpoints/, policy/, logs, plots); must not exist unless resuming.
     resume: continue the run in `output_dir` from its last checkpoint.
@@ -38,6 +41,8 @@ class CQNASTrainConfig:
     warmup_steps: uniformly random online actions before the policy acts (0: the paper with demos).
     eval_freq: evaluate every this many updates offline / env steps online (0: only at phase ends).
     eval_episodes: episodes per evaluation; eval_n_envs: envs stepping them in parallel.
+    max_episode_steps: end online and evaluation episodes after this many steps (0: the env's own limit,
+        the one lerobot-eval runs to; LeRobot's metaworld env runs 500).
     video_episodes: evaluation episodes written to an mp4 at each phase end (0: none).
     save_freq: checkpoint every this many updates offline / env steps online (0: only at phase ends).
     log_freq: log losses every this many updates.
@@ -47,7 +52,7 @@ class CQNASTrainConfig:
     """
 
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
-    env: CQNASMetaWorldEnvConfig = field(default_factory=CQNASMetaWorldEnvConfig)
+    env: AnyEnvConfig = field(default_factory=CQNASMetaWorldEnvConfig)
     policy: PreTrainedConfig | None = None
     output_dir: Path | None = None
     job_name: str = "cqnas"
@@ -64,6 +69,7 @@ class CQNASTrainConfig:
     eval_episodes: int = 10
     eval_n_envs: int = 1
     eval_seed: int = 100_000
+    max_episode_steps: int = 0
     video_episodes: int = 2
     save_freq: int = 0
     log_freq: int = 50
@@ -84,7 +90,14 @@ class CQNASTrainConfig:
             raise ValueError("no policy: pass --policy.type=cqnas or --policy.path=<folder or hub id>")
         if self.policy.type != "cqnas":
             raise ValueError(f"--policy.type={self.policy.type}: cqnas-train trains only --policy.type=cqnas")
-        for name in ("offline_steps", "online_steps", "warmup_steps", "eval_freq", "save_freq"):
+        for name in (
+            "offline_steps",
+            "online_steps",
+            "warmup_steps",
+            "eval_freq",
+            "save_freq",
+            "max_episode_steps",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name}={getattr(self, name)} must be >= 0")
         if self.batch_size < 1 or self.n_envs < 1 or self.eval_episodes < 1 or self.utd_ratio <= 0:

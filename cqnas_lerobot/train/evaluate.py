@@ -7,6 +7,7 @@ from pathlib import Path
 import imageio.v3 as iio
 import numpy as np
 
+from cqnas_lerobot.envs.lerobot_envs import step_success
 from cqnas_lerobot.train.rollout import Actor
 
 
@@ -20,6 +21,7 @@ def evaluate(
     fps: int = 30,
 ) -> dict:
     """Episodes run in lockstep batches of envs.num_envs (as lerobot-eval does); episode i uses seed + i.
+    `envs`: an OnlineEnvs (its success reading, step cap and task strings) or a plain same-step VectorEnv.
 
     Returns success rate, mean return and length, and the per-episode lists.
     """
@@ -37,11 +39,12 @@ def evaluate(
                 video.append(
                     np.concatenate(envs.call("render")[: min(count, video_episodes - first)], axis=1)
                 )
-            obs, reward, terminated, truncated, _ = envs.step(actor(obs, explore=False))
+            tasks = getattr(envs, "tasks", None)
+            obs, reward, terminated, truncated, info = envs.step(actor(obs, explore=False, tasks=tasks))
             live = ~done
             ret += reward * live
             length += live
-            success |= terminated & live
+            success |= step_success(info, n) & live
             done |= terminated | truncated
         successes += success[:count].tolist()
         returns += ret[:count].tolist()

@@ -1,7 +1,9 @@
-"""The acting path: env observation -> LeRobot batch -> preprocessor -> policy -> postprocessor -> env.
+"""The acting path: env observation -> LeRobot batch -> env preprocessor -> preprocessor -> policy ->
+postprocessor -> env postprocessor -> env.
 
-The same conversion lerobot-eval uses (lerobot.envs.utils.preprocess_observation), so a policy that acts
-well here acts the same under lerobot-eval.
+The same steps lerobot-eval's rollout takes (lerobot.envs.utils.preprocess_observation, the task string, the
+env's processors from make_env_pre_post_processors), so a policy that acts well here acts the same under
+lerobot-eval, whatever `--env.type`.
 """
 
 from __future__ import annotations
@@ -11,8 +13,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 from lerobot.envs.utils import preprocess_observation
+from lerobot.processor import PolicyProcessorPipeline
+from lerobot.utils.constants import ACTION
 
-from cqnas_lerobot.batch_layout import OBS_STATE
+from cqnas_lerobot.batch_layout import OBS_STATE, is_image_key
+from cqnas_lerobot.data.loader import _resize  # the loader's resize: online frames match the dataset's
+from cqnas_lerobot.envs.lerobot_envs import step_success
 
 
 def flatten_frames(obs: dict) -> dict[str, np.ndarray]:
@@ -30,17 +36,60 @@ def flatten_frames(obs: dict) -> dict[str, np.ndarray]:
     return out
 
 
-class Actor:
-    """Runs the policy on a batch of env observations and returns env actions [N, 4]."""
+def observe(obs: dict, tasks: list[str] | None, env_preprocessor) -> dict:
+    """lerobot-eval's steps before the policy's own processor: LeRobot keys, float images in [0, 1], the
+    task strings, the env's preprocessor."""
+    batch = preprocess_observation(obs)
+    n = len(next(iter(batch.values()))) if batch else 1
+    batch["task"] = list(tasks) if tasks is not None else [""] * n
+    return env_preprocessor(batch)
 
-    def __init__(self, policy, preprocessor, postprocessor):
+
+class Actor:
+    """Runs the policy on a batch of env observations and returns env actions [N, action_dim].
+
+    frame_shapes: the replay's frame shapes (the dataset's: observation.state (D,), cameras (3, h, w));
+    `frames()` turns what the policy sees into frames of those shapes (an env that renders 480x480 is
+    resized to the dataset's size, as the loader resizes).
+    """
+
+    def __init__(
+        self,
+        policy,
+        preprocessor,
+        postprocessor,
+        env_preprocessor=None,
+        env_postprocessor=None,
+        frame_shapes: dict[str, tuple[int, ...]] | None = None,
+    ):
         self.policy, self.preprocessor, self.postprocessor = policy, preprocessor, postprocessor
+        self.env_preprocessor = env_preprocessor or PolicyProcessorPipeline(steps=[])
+        self.env_postprocessor = env_postprocessor or PolicyProcessorPipeline(steps=[])
+        self.frame_shapes = frame_shapes
+
+    def observe(self, obs: dict, tasks: list[str] | None = None) -> dict:
+        return observe(obs, tasks, self.env_preprocessor)
 
     @torch.no_grad()
-    def __call__(self, obs: dict, explore: bool) -> np.ndarray:
-        batch = self.preprocessor(preprocess_observation(obs))
-        action = self.policy.select_action(batch, explore=explore)
-        return self.postprocessor(action).cpu().numpy().astype(np.float32)
+    def act(self, batch: dict, explore: bool) -> np.ndarray:
+        action = self.policy.select_action(self.preprocessor(batch), explore=explore)
+        action = self.env_postprocessor({ACTION: self.postprocessor(action)})[ACTION]
+        return action.cpu().numpy().astype(np.float32)
+
+    def __call__(self, obs: dict, explore: bool, tasks: list[str] | None = None) -> np.ndarray:
+        return self.act(self.observe(obs, tasks), explore)
+
+    def frames(self, batch: dict) -> dict[str, np.ndarray]:
+        """Replay frames of an observed batch: observation.state float32 [N, D], cameras uint8 [N, 3, h, w]."""
+        out = {}
+        for key, shape in (self.frame_shapes or {}).items():
+            value = batch[key].detach().cpu()
+            if not is_image_key(key):
+                out[key] = value.numpy().astype(np.float32)
+                continue
+            frames = (value * 255).round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()
+            out[key] = np.stack([_resize(f, tuple(shape[-2:])).transpose(2, 0, 1) for f in frames])
+        return out
 
     def reset(self, done: np.ndarray | None = None) -> None:
         """Clear the frame history and temporal ensemble of the envs whose episode ended (all if None)."""
@@ -66,17 +115,19 @@ class EpisodeRecord:
         return len(self.actions)
 
 
-def rollout_step(envs, obs: dict, actions: np.ndarray, records: list[EpisodeRecord]):
+def rollout_step(envs, obs: dict, actions: np.ndarray, records: list[EpisodeRecord], frames=None):
     """Step every env once, record (o_t, a_t, r_t) and return (next obs, finished [(record, success)]).
 
-    With same-step autoreset the returned obs of a finished env is already its next episode's first one.
+    `frames`: the replay frames of `obs` (Actor.frames; default: flatten_frames(obs)). With same-step
+    autoreset the returned obs of a finished env is already its next episode's first one.
     """
-    frames = flatten_frames(obs)
+    frames = flatten_frames(obs) if frames is None else frames
     next_obs, reward, terminated, truncated, info = envs.step(actions)
+    successes = step_success(info, len(records))  # lerobot-eval's reading (OnlineEnvs gives it directly)
     finished = []
     for i, record in enumerate(records):
         record.add({k: v[i] for k, v in frames.items()}, actions[i], float(reward[i]))
         if terminated[i] or truncated[i]:
-            finished.append((i, record, bool(terminated[i])))
+            finished.append((i, record, bool(successes[i])))
             records[i] = EpisodeRecord()
     return next_obs, finished, terminated | truncated
