@@ -29,7 +29,8 @@ REPO = Path(__file__).resolve().parents[2]
 TINY_POLICY = dict(
     frame_stack=1, action_sequence=4, hidden_dim=64, feature_dim=32, device="cpu", push_to_hub=False
 )
-REFUSE_WITHIN_S = 60  # env build + one reset: ~8 s measured on the shared 2-core CPU; training would take minutes
+# env build + one reset: 3-8 s measured on the shared 2-core CPU; the old failure came after training
+REFUSE_WITHIN_S = 60
 
 
 def own_dataset(root: Path, **kwargs) -> DatasetConfig:
