@@ -44,8 +44,8 @@ def build_vector_env(env_cfg: EnvConfig, n_envs: int, use_async: bool):
         for env in envs:
             env.close()
         raise ValueError(
-            f"--env.task={env_cfg.task} gives {len(envs)} tasks ({', '.join(suites)}): cqnas-train fine-tunes "
-            f"one task online, name a single one"
+            f"--env.task={env_cfg.task} gives {len(envs)} tasks ({', '.join(suites)}): cqnas-train "
+            f"fine-tunes one task online, name a single one"
         )
     return envs[0]
 
@@ -154,6 +154,18 @@ def _index(obs, i: int):
     if isinstance(obs, dict):
         return {k: _index(v, i) for k, v in obs.items()}
     return np.array(obs[i])
+
+
+def action_bounds(space, dataset_actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where online actions are clipped (and warm-up actions drawn): the env's action box, widened to the
+    demonstrations' range where they go beyond it (gym-aloha declares [-1, 1] but executes the joint targets
+    its datasets hold, as lerobot-eval does unclipped); an unbounded dim gets the demonstrations' range."""
+    lo, hi = dataset_actions.min(0), dataset_actions.max(0)
+    low = np.broadcast_to(np.asarray(getattr(space, "low", -np.inf), np.float32), space.shape)
+    high = np.broadcast_to(np.asarray(getattr(space, "high", np.inf), np.float32), space.shape)
+    low = np.where(np.isfinite(low), np.minimum(low, lo), lo).astype(np.float32)
+    high = np.where(np.isfinite(high), np.maximum(high, hi), hi).astype(np.float32)
+    return low, high
 
 
 def make_online_envs(

@@ -36,19 +36,13 @@ from tqdm import tqdm
 
 from cqnas_lerobot.batch_layout import ACTION, DEMO, OBS_STATE
 from cqnas_lerobot.data.loader import OfflineData, load_dataset, policy_stats
-from cqnas_lerobot.envs.lerobot_envs import env_processors, make_online_envs
+from cqnas_lerobot.envs.lerobot_envs import action_bounds, env_processors, make_online_envs
 from cqnas_lerobot.policy import CQNASPolicy
 from cqnas_lerobot.train import checkpoint as ckpt
 from cqnas_lerobot.train.config import TRAIN_CONFIG_NAME, CQNASTrainConfig
 from cqnas_lerobot.train.evaluate import evaluate
 from cqnas_lerobot.train.export import export_policy, push_policy
-from cqnas_lerobot.train.preflight import (
-    FeatureMismatchError,
-    check_env_matches,
-    check_policy_matches_dataset,
-    dataset_schema,
-    probe_env_features,
-)
+from cqnas_lerobot.train.preflight import check_env, check_policy_matches_dataset, dataset_schema
 from cqnas_lerobot.train.replay import ReplayMixer, buffer_arrays, buffer_from_arrays, empty_like
 from cqnas_lerobot.train.rollout import Actor, EpisodeRecord, observe, rollout_step
 from cqnas_lerobot.train.run_log import RunLog
@@ -100,7 +94,7 @@ class Trainer:
         init_logging(
             accelerator=self.accelerator
         )  # INFO on the main process's console (lerobot-train's setup)
-        # The env's processors and episode rules are lerobot-eval's, whatever --env.type (envs/lerobot_envs.py).
+        # The env's processors and episode rules are lerobot-eval's, whatever --env.type (lerobot_envs.py).
         self.env_pre, self.env_post = env_processors(cfg.env, pcfg)
         self.envs = self.eval_envs = None
         if (schema := dataset_schema(cfg.dataset)) is not None:
@@ -151,38 +145,15 @@ class Trainer:
             check_policy_matches_dataset(cfg.policy, inputs, outputs)
         if not self.is_main:  # only the main process acts in an env
             return
-        env_name = f"--env.type={cfg.env.type} --env.task={cfg.env.task}"
-        try:
-            self.eval_envs = self._make_envs(cfg.eval_n_envs)
-            shapes = probe_env_features(
-                self.eval_envs, lambda obs, tasks: observe(obs, tasks, self.env_pre), cfg.eval_seed
-            )
-        except Exception as e:  # noqa: BLE001 - re-raised as one line with the fix
-            if self.eval_envs is not None:
-                self.eval_envs.close()
-            first = (str(e).strip().splitlines() or [type(e).__name__])[0].rstrip(".")
-            raise FeatureMismatchError(
-                f"the env ({env_name}) fails at its first reset: {type(e).__name__}: {first}: fix the --env.* "
-                f"options (cqnas-train --env.type={cfg.env.type} --help)"
-            ) from e
-        try:
-            check_env_matches(cfg.env, shapes, inputs, outputs)
-        except FeatureMismatchError:
-            self.eval_envs.close()
-            raise
+        make = lambda: self._make_envs(cfg.eval_n_envs)  # noqa: E731
+        see = lambda obs, tasks: observe(obs, tasks, self.env_pre)  # noqa: E731
+        self.eval_envs = check_env(cfg.env, make, see, cfg.eval_seed, inputs, outputs)
         self.action_space = self.eval_envs.single_action_space
         log.info("dataset, policy and env agree on keys and shapes (%.1f s)", time.perf_counter() - t0)
 
     @functools.cached_property
     def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """The env's action box, widened to the demonstrations' range where they go beyond it (gym-aloha
-        declares [-1, 1] but executes the joint targets its datasets hold); unbounded dims get the range."""
-        space, acts = self.action_space, self.data.actions
-        low = np.broadcast_to(np.asarray(getattr(space, "low", -np.inf), np.float32), space.shape)
-        high = np.broadcast_to(np.asarray(getattr(space, "high", np.inf), np.float32), space.shape)
-        low = np.where(np.isfinite(low), np.minimum(low, acts.min(0)), acts.min(0)).astype(np.float32)
-        high = np.where(np.isfinite(high), np.maximum(high, acts.max(0)), acts.max(0)).astype(np.float32)
-        return low, high
+        return action_bounds(self.action_space, self.data.actions)
 
     def random_actions(self, n: int) -> np.ndarray:
         low, high = self.action_bounds
@@ -488,7 +459,7 @@ _cli.__annotations__ = {"cfg": CQNASTrainConfig}  # parser.wrap reads the real c
 
 
 def main() -> None:
-    register_third_party_plugins()  # a user's `lerobot_env_*` package registers its --env.type (as lerobot-eval)
+    register_third_party_plugins()  # `lerobot_env_*` packages register their --env.type (as in lerobot-eval)
     parser.wrap()(_cli)()
 
 

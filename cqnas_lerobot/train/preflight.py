@@ -122,8 +122,8 @@ def check_env_matches(env_cfg, env_shapes: dict, inputs: dict, outputs: dict) ->
     if missing_cams:
         raise FeatureMismatchError(
             f"the dataset's camera {', '.join(missing_cams)} is not given by the env ({env} gives {given}): "
-            f"{_camera_hint(env_cfg, [k for k in inputs if is_image_key(k)])}, or choose the dataset's cameras "
-            f"with --dataset.camera_keys"
+            f"{_camera_hint(env_cfg, [k for k in inputs if is_image_key(k)])}, or choose the dataset's "
+            f"cameras with --dataset.camera_keys"
         )
     if OBS_STATE in inputs:
         want = tuple(inputs[OBS_STATE].shape)
@@ -136,8 +136,8 @@ def check_env_matches(env_cfg, env_shapes: dict, inputs: dict, outputs: dict) ->
         if env_shapes[OBS_STATE] != want:
             raise FeatureMismatchError(
                 f"observation.state: the dataset has shape {want}, the env ({env}) gives "
-                f"{env_shapes[OBS_STATE]}: {_state_hint(env_cfg, want)}, or use a dataset whose state matches "
-                f"the env's"
+                f"{env_shapes[OBS_STATE]}: {_state_hint(env_cfg, want)}, or use a dataset whose state "
+                f"matches the env's"
             )
     for key in inputs:
         if is_image_key(key) and env_shapes[key][:1] != (3,):
@@ -154,3 +154,27 @@ def check_env_matches(env_cfg, env_shapes: dict, inputs: dict, outputs: dict) ->
     unread = sorted(k for k in env_shapes if k not in inputs and k != ACTION and k.startswith("observation."))
     if unread:
         log.warning("the env gives %s, which the policy does not read (it is computed and dropped)", unread)
+
+
+def check_env(env_cfg, make_envs, observe, seed: int, inputs: dict, outputs: dict):
+    """Build the evaluation env (`make_envs()`), reset it once and check it against the dataset; returns
+    it for the evaluations. A failing build or reset (a camera the model lacks, a missing package) is
+    refused in one line too."""
+    envs = None
+    try:
+        envs = make_envs()
+        shapes = probe_env_features(envs, observe, seed)
+    except Exception as e:  # noqa: BLE001 - re-raised as one line with the fix
+        if envs is not None:
+            envs.close()
+        first = (str(e).strip().splitlines() or [type(e).__name__])[0].rstrip(".")
+        raise FeatureMismatchError(
+            f"the env ({_env_name(env_cfg)}) fails at its first reset: {type(e).__name__}: {first}: fix the "
+            f"--env.* options (cqnas-train --env.type={env_cfg.type} --help)"
+        ) from e
+    try:
+        check_env_matches(env_cfg, shapes, inputs, outputs)
+    except FeatureMismatchError:
+        envs.close()
+        raise
+    return envs

@@ -80,7 +80,8 @@ class Actor:
         return self.act(self.observe(obs, tasks), explore)
 
     def frames(self, batch: dict) -> dict[str, np.ndarray]:
-        """Replay frames of an observed batch: observation.state float32 [N, D], cameras uint8 [N, 3, h, w]."""
+        """Replay frames of an observed batch: observation.state float32 [N, D], cameras uint8 [N, 3, h, w]
+        at the dataset's size."""
         out = {}
         for key, shape in (self.frame_shapes or {}).items():
             value = batch[key].detach().cpu()

@@ -34,16 +34,17 @@ TINY_POLICY = dict(frame_stack=1, action_sequence=2, hidden_dim=32, feature_dim=
 @pytest.mark.parametrize("preset", sorted((REPO / "policies").glob("*.json")), ids=lambda p: p.stem)
 def test_presets_without_env_type_stay_cqnas_metaworld(preset):
     cfg = draccus.parse(CQNASTrainConfig, config_path=str(preset), args=[])
-    assert type(cfg.env) is CQNASMetaWorldEnvConfig
-    assert cfg.env.task == json.loads(preset.read_text())["env"]["task"]
+    section = json.loads(preset.read_text())["env"]
+    assert cfg.env.type == section.get("type", "cqnas_metaworld")  # no type: the project's env, as before
+    assert cfg.env.task == section["task"]
     # the run folder's train_config.json names the type, and reads back (resume)
     stream = io.StringIO()
     with draccus.config_type("json"):
         draccus.dump(cfg, stream)
     encoded = json.loads(stream.getvalue())
-    assert encoded["env"]["type"] == "cqnas_metaworld"
+    assert encoded["env"]["type"] == cfg.env.type
     back = draccus.decode(CQNASTrainConfig, encoded)
-    assert type(back.env) is CQNASMetaWorldEnvConfig and back.env.task == cfg.env.task
+    assert type(back.env) is type(cfg.env) and back.env.task == cfg.env.task
 
 
 def test_env_type_picks_lerobot_envs():
@@ -60,8 +61,8 @@ def lerobot_metaworld_dataset(tmp_path_factory) -> DatasetConfig:
     """cqnas-datagen's LeRobot layout: observation.image (32x32 here) + the 4-dim hand state."""
     dataset = DatasetConfig(repo_id="local/reach_lerobot", root=str(tmp_path_factory.mktemp("lr") / "ds"),
                             camera_keys=["observation.image"], success_from="all")  # fmt: skip
-    generate(GenerateConfig(task="reach-v3", num_episodes=1, noise="noisy", lerobot_format=True, image_size=32,
-                            max_episode_steps=10, dataset=dataset))  # fmt: skip
+    generate(GenerateConfig(task="reach-v3", num_episodes=1, noise="noisy", lerobot_format=True,
+                            image_size=32, max_episode_steps=10, dataset=dataset))  # fmt: skip
     return dataset
 
 
@@ -139,7 +140,8 @@ class ReachEnv(EnvConfig):
     task: str = "Reach-v0"
     episode_length: int = 20
     features: dict[str, PolicyFeature] = field(default_factory=lambda: {
-        "action": PolicyFeature(FeatureType.ACTION, (4,)), "agent_pos": PolicyFeature(FeatureType.STATE, (39,))})
+        "action": PolicyFeature(FeatureType.ACTION, (4,)),
+        "agent_pos": PolicyFeature(FeatureType.STATE, (39,))})
     features_map: dict[str, str] = field(default_factory=lambda: {
         "action": "action", "agent_pos": "observation.state"})
 

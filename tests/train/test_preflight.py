@@ -56,7 +56,8 @@ def refused(cfg: CQNASTrainConfig, *expected: str) -> float:
 
 def config(dataset, out, env, **overrides) -> CQNASTrainConfig:
     kwargs = dict(dataset=dataset, env=env, policy=CQNASConfig(**TINY_POLICY), output_dir=out,
-                  offline_steps=5000, online_steps=0, batch_size=16, eval_episodes=1, video_episodes=0)  # fmt: skip
+                  offline_steps=5000, online_steps=0, batch_size=16, eval_episodes=1,
+                  video_episodes=0)  # fmt: skip
     return CQNASTrainConfig(**{**kwargs, **overrides})
 
 
@@ -137,7 +138,8 @@ def test_ctrl_c_mid_run_leaves_a_checkpoint_that_resume_continues(reach_state_da
     out, ds = tmp_path / "run", reach_state_dataset
     args = [
         f"--dataset.repo_id={ds.repo_id}", f"--dataset.root={ds.root}", "--dataset.camera_keys=[]",
-        "--dataset.success_from=column", "--env.task=reach-v3", "--env.obs_type=state", "--env.episode_length=60",
+        "--dataset.success_from=column", "--env.task=reach-v3", "--env.obs_type=state",
+        "--env.episode_length=60",
         "--policy.type=cqnas", *[f"--policy.{k}={v}" for k, v in TINY_POLICY.items()],
         f"--output_dir={out}", "--offline_steps=1000000", "--online_steps=0", "--save_freq=0",
         "--batch_size=16", "--eval_episodes=1", "--video_episodes=0", "--log_freq=5",
