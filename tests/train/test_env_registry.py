@@ -175,3 +175,29 @@ def test_user_env_plugin_found_by_lerobot_discovery(reach_state_dataset, tmp_pat
     assert summary["online_steps"] == 12 and summary["online_episodes"] == 1  # gym's TimeLimit at 10
     saved = json.loads((out / "train_config.json").read_text())
     assert saved["env"]["type"] == "cqnas_reach"
+
+
+def test_online_envs_episode_rules_on_the_projects_env():
+    """Success ends the episode with reward 1 (lerobot-eval's reading of final_info under same-step
+    autoreset), the step cap truncates and resets, and each finished env hands over its last observation."""
+    from cqnas_lerobot.envs.lerobot_envs import make_online_envs
+
+    cfg = CQNASMetaWorldEnvConfig(task="reach-v3", obs_type="state", episode_length=150)
+    envs = make_online_envs(cfg, 1, max_episode_steps=120)
+    try:
+        obs, _ = envs.reset(seed=0)
+        rewards, terminated, truncated = [], [False], [False]
+        while not (terminated[0] or truncated[0]):
+            obs, reward, terminated, truncated, info = envs.step(np.stack(envs.call("expert_action")))
+            rewards.append(float(reward[0]))
+        assert terminated[0] and info["is_success"][0], len(rewards)  # the scripted expert reaches the goal
+        assert rewards == [0.0] * (len(rewards) - 1) + [1.0]  # sparse: 1 on the success step only
+        assert info["_final_obs"][0] and info["final_obs"][0]["agent_pos"].shape == (39,)
+        assert not np.allclose(info["final_obs"][0]["agent_pos"], obs["agent_pos"][0])  # next episode began
+        capped = make_online_envs(cfg, 1, max_episode_steps=5)
+        capped.reset(seed=1)
+        ends = [capped.step(np.zeros((1, 4), np.float32))[3][0] for _ in range(10)]
+        assert ends == [False] * 4 + [True] + [False] * 4 + [True]  # truncated every 5 steps, then reset
+        capped.close()
+    finally:
+        envs.close()
