@@ -201,3 +201,39 @@ def test_online_envs_episode_rules_on_the_projects_env():
         capped.close()
     finally:
         envs.close()
+
+
+def test_acts_as_under_lerobot_eval_rollout(lerobot_metaworld_dataset, tmp_path):
+    """The same policy on the same seed in LeRobot's metaworld env: the actions of cqnas-train's evaluation
+    equal those of lerobot-eval's own `rollout()` (same observation conversion, processors, env processors)."""
+    import torch
+    from lerobot.envs.factory import make_env_config
+    from lerobot.scripts.lerobot_eval import rollout
+
+    from cqnas_lerobot.train.evaluate import evaluate
+
+    cfg = CQNASTrainConfig(
+        dataset=lerobot_metaworld_dataset, env=make_env_config("metaworld", task="metaworld-reach-v3"),
+        policy=CQNASConfig(**TINY_POLICY), output_dir=tmp_path / "run", offline_steps=0, online_steps=0,
+        batch_size=8, eval_episodes=1, video_episodes=0, seed=3,
+    )  # fmt: skip
+    trainer = Trainer(cfg)
+    for _ in range(3):  # away from the zero-initialised critic, whose bins all tie
+        trainer.update()
+    envs, policy = trainer.eval_envs, trainer.policy.eval()
+    for env in envs.envs.envs:  # both loops run to the env's _max_episode_steps (500 as shipped)
+        env._max_episode_steps = 4
+    envs.max_episode_steps = 4
+    torch.manual_seed(0)
+    theirs = rollout(
+        envs.envs, policy, trainer.env_pre, trainer.env_post, trainer.pre, trainer.post, seeds=[7]
+    )
+    torch.manual_seed(0)
+    ours = []
+    original = trainer.actor.act
+    trainer.actor.act = lambda batch, explore: ours.append(original(batch, explore)) or ours[-1]
+    result = evaluate(trainer.actor, envs, 1, seed=7)
+    assert result["lengths"] == [4]
+    np.testing.assert_array_equal(np.concatenate(ours), theirs["action"][0].numpy())
+    assert len({tuple(a) for a in theirs["action"][0].tolist()}) > 1  # the actions follow the frames
+    envs.close()
