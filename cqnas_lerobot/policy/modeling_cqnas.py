@@ -311,5 +311,3 @@ class CQNASPolicy(PreTrainedPolicy):
 def gather_bins(logits: Tensor, idx: Tensor) -> Tensor:
     """logits [N, L, K, D, B, A], idx [N, L, K, D] -> [N, L, K, D, A]."""
     return logits.gather(-2, idx[..., None, None].expand(*idx.shape, 1, logits.shape[-1])).squeeze(-2)
-
-

@@ -17,6 +17,7 @@ from lerobot.configs.policies import PreTrainedConfig
 from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.data.sampler import SAMPLINGS
 from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
+from cqnas_lerobot.envs.lerobot_envs import AnyEnvConfig
 from cqnas_lerobot.train.resume import check_resume
 
 TRAIN_CONFIG_NAME = "train_config.json"
@@ -26,7 +27,9 @@ TRAIN_CONFIG_NAME = "train_config.json"
 class CQNASTrainConfig:
     """Args:
     dataset: the demonstrations (a LeRobot v3 dataset: repo id and/or local root, key mapping).
-    env: the Meta-World task used online and for evaluation; its keys must match the dataset's.
+    env: the env used online and for evaluation: any LeRobot env type (`--env.type=cqnas_metaworld`, the
+        default, or LeRobot's `metaworld`, `aloha`, ..., or a `lerobot_env_*` plugin's), built and processed
+        as lerobot-eval builds it. Its keys and shapes must match the dataset's (checked before training).
     policy: `--policy.type=cqnas` (+ dotted overrides) or `--policy.path=<folder or hub id>`.
     output_dir: run folder (checkpoints/, policy/, logs, plots); must not exist unless resuming.
     resume: continue the run in `output_dir` from its last checkpoint (refused when there is none). A finished
@@ -48,6 +51,8 @@ class CQNASTrainConfig:
     eval_episodes: episodes per evaluation; eval_n_envs: envs stepping them in parallel. 0 (with
         --online_steps=0): an offline-only run that needs no env at all (no evaluation, no env check), for a
         dataset whose environment cqnas-train cannot run; evaluate the export elsewhere (lerobot-eval).
+    max_episode_steps: end online and evaluation episodes after this many steps (0: the env's own limit,
+        the one lerobot-eval runs to; LeRobot's metaworld env runs 500).
     video_episodes: evaluation episodes written to an mp4 at each phase end (0: none).
     save_freq: checkpoint every this many updates offline / env steps online (0: only at phase ends).
     keep_checkpoints: newest checkpoints kept in <run>/checkpoints (each holds the online replay buffer);
@@ -59,7 +64,7 @@ class CQNASTrainConfig:
     """
 
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
-    env: CQNASMetaWorldEnvConfig = field(default_factory=CQNASMetaWorldEnvConfig)
+    env: AnyEnvConfig = field(default_factory=CQNASMetaWorldEnvConfig)
     policy: PreTrainedConfig | None = None
     output_dir: Path | None = None
     job_name: str = "cqnas"
@@ -78,6 +83,7 @@ class CQNASTrainConfig:
     eval_episodes: int = 10
     eval_n_envs: int = 1
     eval_seed: int = 100_000
+    max_episode_steps: int = 0
     video_episodes: int = 2
     save_freq: int = 0
     keep_checkpoints: int = 2
@@ -111,6 +117,7 @@ class CQNASTrainConfig:
             "eval_freq",
             "save_freq",
             "keep_checkpoints",
+            "max_episode_steps",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name}={getattr(self, name)} must be >= 0")
