@@ -1,7 +1,7 @@
 """Import name that LeRobot's plugin discovery uses (it imports the distribution name `lerobot_policy_cqnas`).
 
 Importing it registers everything cqnas_lerobot registers: the `cqnas` policy config and the
-`cqnas_metaworld` env config.
+`cqnas_metaworld` and `cqnas_aloha` env configs.
 """
 
 from cqnas_lerobot import *  # noqa: F401,F403

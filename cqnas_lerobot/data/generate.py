@@ -8,6 +8,8 @@ Each frame t holds observation.state / observation.images.<camera> (or observati
 `lerobot_format`), the executed action a_t, next.reward (the env's sparse success reward after a_t),
 next.done and next.success. Failed episodes are kept (next.success marks them) unless keep_failed=false.
 Ctrl-C / SIGTERM: the current episode is discarded, the finished ones are finalised into a valid dataset.
+`--suite=aloha` generates gym-aloha transfer-cube instead (cqnas_lerobot/data/aloha_generate.py,
+preset datasets_cfg/aloha_transfer_cube_noisy.yaml).
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ class GenerateConfig:
     section the loader reads, so one preset file serves `cqnas-datagen` and `DatasetConfig.from_file`.
 
     Args:
+        suite: "metaworld", or "aloha" (gym-aloha transfer_cube: scripted bimanual expert replayed in joint
+            space, LeRobot's aloha layout; see cqnas_lerobot/data/aloha_generate.py).
         task: Meta-World v3 task ('drawer-open', 'push-v3', 'metaworld-pick-place-v3'). Most likely changed.
         num_episodes: Episodes to write (with keep_failed=false: successful episodes to write).
         seed: Episode e resets the env with seed + e and seeds its noise with (seed, e).
@@ -57,6 +61,7 @@ class GenerateConfig:
         summary_path: Optional JSON file for the per-episode success / length / jerk summary.
     """
 
+    suite: str = "metaworld"
     task: str = "drawer-open-v3"
     num_episodes: int = 20
     seed: int = 0
@@ -79,6 +84,13 @@ class GenerateConfig:
     def __post_init__(self):
         if self.num_episodes < 1:
             raise ValueError(f"num_episodes={self.num_episodes} must be >= 1")
+        if self.suite not in ("metaworld", "aloha"):
+            raise ValueError(f"--suite='{self.suite}': use 'metaworld' or 'aloha'")
+        if self.suite == "aloha":
+            from cqnas_lerobot.data.aloha_generate import check_aloha_config
+
+            check_aloha_config(self)
+            return
         if self.obs_type not in ("pixels_agent_pos", "state"):
             raise ValueError(f"obs_type='{self.obs_type}': use 'pixels_agent_pos' or 'state'")
         if self.lerobot_format:
@@ -152,6 +164,11 @@ def generate(cfg: GenerateConfig) -> dict:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.utils.constants import HF_LEROBOT_HOME
     from tqdm import tqdm
+
+    if cfg.suite == "aloha":
+        from cqnas_lerobot.data.aloha_generate import generate_aloha
+
+        return generate_aloha(cfg)
 
     from cqnas_lerobot.envs import MetaWorldEnv, resolve_task
 

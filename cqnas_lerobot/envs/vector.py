@@ -1,4 +1,4 @@
-"""N Meta-World envs in one gymnasium VectorEnv (sync in-process, or async worker processes)."""
+"""N envs (Meta-World by default, or e.g. AlohaEnv) in one gymnasium VectorEnv (sync, or async workers)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,9 @@ from gymnasium.vector import AutoresetMode
 from cqnas_lerobot.envs.metaworld_env import MetaWorldEnv
 
 
-def make_vector_env(n_envs: int = 1, use_async: bool = False, **env_kwargs) -> gym.vector.VectorEnv:
+def make_vector_env(
+    n_envs: int = 1, use_async: bool = False, env_cls: type[gym.Env] = MetaWorldEnv, **env_kwargs
+) -> gym.vector.VectorEnv:
     """Same-step autoreset (as LeRobot's eval uses): on termination the returned observation is already the
     next episode's first one, and the last observation of the finished episode is in info["final_obs"].
 
@@ -18,7 +20,7 @@ def make_vector_env(n_envs: int = 1, use_async: bool = False, **env_kwargs) -> g
     """
     if n_envs < 1:
         raise ValueError(f"n_envs={n_envs} must be >= 1")
-    factory = functools.partial(MetaWorldEnv, **env_kwargs)
+    factory = functools.partial(env_cls, **env_kwargs)
     if use_async and n_envs > 1:
         return gym.vector.AsyncVectorEnv(
             [factory] * n_envs, autoreset_mode=AutoresetMode.SAME_STEP, context="forkserver"
