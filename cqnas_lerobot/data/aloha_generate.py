@@ -28,7 +28,7 @@ from cqnas_lerobot.data.noise import HumanNoise, action_jerk, get_preset
 
 ARM_DIMS = np.r_[0:6, 7:13]  # the 12 arm joints; dims 6 and 13 are the grippers
 ORDER = np.r_[ARM_DIMS, 6, 13]  # arm joints first: HumanNoise treats the leading dims as motion
-STEP_SCALE = np.r_[np.full(12, 0.05), 0.05, 0.05]  # rad (arms) / normalised gripper per unit command
+STEP_SCALE = np.r_[np.full(12, 0.04), 0.04, 0.04]  # rad (arms) / gripper per unit command; expert <= 0.03
 EXPERT_TASKS = ("transfer_cube", "AlohaTransferCube-v0")
 
 
@@ -37,7 +37,6 @@ class NoisyJointTracker:
 
     def __init__(self, noise: HumanNoise):
         self.noise = noise
-        self.clean = noise.cfg.is_clean or noise.intensity <= 0.0
         self.last: np.ndarray | None = None
         self.commands: list[np.ndarray] = []
 
@@ -49,7 +48,7 @@ class NoisyJointTracker:
         command = np.clip((expert_target - self.last)[ORDER] / STEP_SCALE[ORDER], -1.0, 1.0)
         noisy = self.noise(command).astype(np.float64)
         self.commands.append(noisy)
-        if self.clean:
+        if self.noise.cfg.is_clean or self.noise.intensity <= 0.0:  # read per step: skill is per episode
             target = np.asarray(expert_target, np.float64)
         else:
             target = self.last.copy()
