@@ -1,15 +1,16 @@
-"""Scripted bimanual expert for gym-aloha transfer-cube, as ALOHA's scripted datasets were made:
+"""Scripted bimanual experts for gym-aloha transfer-cube and insertion, as ALOHA's scripted datasets were made:
 
-1. the expert moves both grippers through waypoints placed relative to the cube, in the end-effector
-   (mocap) variant of the task that gym-aloha ships (bimanual_viperx_end_effector_transfer_cube.xml);
+1. the expert moves both grippers through waypoints placed relative to the objects, in the end-effector
+   (mocap) variant of the task that gym-aloha ships (bimanual_viperx_end_effector_*.xml);
 2. the joint trajectory of that episode (6 arm joints per arm, and the normalised gripper COMMAND, not the
    measured finger position: a closed gripper is blocked open by the cube it holds) is recorded;
 3. the recording is replayed as absolute joint targets in the joint-space env with the same cube pose
    (cqnas_lerobot/data/aloha_generate.py).
 
-Right arm: above the cube, down, close, lift to the meeting point in the middle. Left arm: meet it turned
-90 degrees about x, close, then the right gripper opens and both arms move apart. The staged reward
-reaches 4 when the left gripper touches the cube off the table.
+Transfer-cube: the right arm goes above the cube, down, closes and lifts it to the meeting point; the left
+arm meets it turned 90 degrees about x and closes, the right gripper opens, the arms move apart (stage
+reward 4: the left gripper touches the cube off the table). Insertion: each arm picks its object (right:
+peg, left: socket), both lift them to the middle and push them together (stage reward 4: peg touches pin).
 """
 
 from __future__ import annotations
@@ -21,8 +22,9 @@ import mujoco
 import numpy as np
 from dm_control import mujoco as dm_mujoco
 from dm_control.rl import control
+from dm_control.suite import base
 from gym_aloha.constants import ASSETS_DIR, DT, normalize_puppet_gripper_position
-from gym_aloha.tasks.sim_end_effector import TransferCubeEndEffectorTask
+from gym_aloha.tasks.sim_end_effector import InsertionEndEffectorTask, TransferCubeEndEffectorTask
 
 from cqnas_lerobot.envs.aloha_env import MAX_STAGE_REWARD, object_pose
 
@@ -42,18 +44,40 @@ def axis_angle_quat(axis, degrees: float) -> np.ndarray:
     return out
 
 
-class _EndEffectorTransferCubeTask(TransferCubeEndEffectorTask):
-    """gym-aloha's end-effector task with the cube placed at `self.cube_pose` (gym-aloha draws it from the
-    global numpy generator) and without the three per-step camera renders."""
+def align_mocaps_with_grippers(physics) -> None:
+    """Put each mocap body where its weld already holds the gripper at the start pose.
 
-    cube_pose: np.ndarray | None = None
+    gym-aloha's initialize_robots puts the mocaps at the gripper_link origins, but each weld keeps the mocap
+    ~13 cm ahead of gripper_link, between the fingers (its relpose from qpos0), so the arms would lurch by
+    up to 0.26 rad in the first steps: a jump no human demonstration has.
+    """
+    model, data = physics.model.ptr, physics.data.ptr
+    mujoco.mj_kinematics(model, data)
+    welds = [i for i in range(model.neq) if model.eq_type[i] == mujoco.mjtEq.mjEQ_WELD]
+    for eq in welds:  # each weld ties a mocap body (body1) to a gripper_link (body2)
+        mocap, link = model.body_mocapid[model.eq_obj1id[eq]], model.eq_obj2id[eq]
+        inverse_rel, quat, offset = np.zeros(4), np.zeros(4), np.zeros(3)
+        mujoco.mju_negQuat(inverse_rel, model.eq_data[eq, 6:10])
+        mujoco.mju_mulQuat(quat, data.xquat[link], inverse_rel)
+        mujoco.mju_rotVecQuat(offset, model.eq_data[eq, 3:6], quat)
+        data.mocap_pos[mocap] = data.xpos[link] - offset
+        data.mocap_quat[mocap] = quat
+
+
+class _PlacedObjects:
+    """Mixin for gym-aloha's end-effector tasks: objects placed at `self.object_pose` (gym-aloha draws them
+    from the global numpy generator) and no per-step camera renders."""
+
+    object_joints: tuple[str, ...] = ()
+    object_pose: np.ndarray | None = None
 
     def initialize_episode(self, physics):
         self.initialize_robots(physics)
-        start = physics.model.name2id("red_box_joint", "joint")
-        start = physics.model.jnt_qposadr[start]
-        physics.data.qpos[start : start + 7] = self.cube_pose
-        super(TransferCubeEndEffectorTask, self).initialize_episode(physics)
+        align_mocaps_with_grippers(physics)
+        for i, joint in enumerate(self.object_joints):
+            start = physics.model.jnt_qposadr[physics.model.name2id(joint, "joint")]
+            physics.data.qpos[start : start + 7] = self.object_pose[7 * i : 7 * i + 7]
+        base.Task.initialize_episode(self, physics)
 
     def get_observation(self, physics):
         obs = collections.OrderedDict()
@@ -63,6 +87,14 @@ class _EndEffectorTransferCubeTask(TransferCubeEndEffectorTask):
         obs["mocap_pose_right"] = np.concatenate([physics.data.mocap_pos[1], physics.data.mocap_quat[1]])
         obs["gripper_ctrl"] = physics.data.ctrl.copy()
         return obs
+
+
+class _EndEffectorTransferCubeTask(_PlacedObjects, TransferCubeEndEffectorTask):
+    object_joints = ("red_box_joint",)
+
+
+class _EndEffectorInsertionTask(_PlacedObjects, InsertionEndEffectorTask):
+    object_joints = ("red_peg_joint", "blue_socket_joint")
 
 
 @dataclass
@@ -120,6 +152,37 @@ class TransferCubeWaypointPolicy:
         return np.concatenate([_interpolate(self.left, t), _interpolate(self.right, t)])
 
 
+class InsertionWaypointPolicy:
+    """Right arm picks the peg, left arm the socket; both bring them to the middle and push them together."""
+
+    MEET = np.array([0.0, 0.5, 0.15])
+    PEG_LIFT = 0.00715  # the peg sits a little higher than the socket's opening
+
+    def __init__(self, first_obs: dict):
+        left0, right0 = first_obs["mocap_pose_left"], first_obs["mocap_pose_right"]
+        peg, socket = first_obs["env_state"][:3], first_obs["env_state"][7:10]
+        left_quat = quat_mul(left0[3:], axis_angle_quat([0, 1, 0], 60))
+        right_quat = quat_mul(right0[3:], axis_angle_quat([0, 1, 0], -60))
+        meet, lift = self.MEET, self.PEG_LIFT
+
+        def arm(start, obj, quat, side: float, z_meet: float):
+            return [
+                Waypoint(0, start[:3], start[3:], 0.0),
+                Waypoint(120, obj + [0, 0, 0.08], quat, 1.0),  # above the object, open
+                Waypoint(170, obj + [0, 0, -0.03], quat, 1.0),  # down
+                Waypoint(220, obj + [0, 0, -0.03], quat, 0.0),  # close
+                Waypoint(285, meet + [0.1 * side, 0, z_meet], quat, 0.0),  # lift to either side of the middle
+                Waypoint(340, meet + [0.05 * side, 0, z_meet], quat, 0.0),  # push together
+                Waypoint(EXPERT_STEPS, meet + [0.05 * side, 0, z_meet], quat, 0.0),
+            ]
+
+        self.left = arm(left0, socket, left_quat, -1.0, 0.0)
+        self.right = arm(right0, peg, right_quat, 1.0, lift)
+
+    def __call__(self, t: int) -> np.ndarray:
+        return np.concatenate([_interpolate(self.left, t), _interpolate(self.right, t)])
+
+
 # Stiffer weld impedance (XML: solimp .25 .25): with it the mocap welds lag their waypoints by 5-15 cm
 # against the joints' frictionloss under MuJoCo 3 and every grasp misses; with this ~1 cm.
 WELD_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
@@ -132,20 +195,35 @@ def stiffen_mocap_welds(model) -> None:
             model.eq_solimp[i] = WELD_SOLIMP
 
 
-class EndEffectorTransferCube:
-    """The mocap-controlled transfer-cube sim (no rendering): reset(cube_pose) and step(16-dim action)."""
+EE_TASKS = {  # task -> (end-effector XML, task class, waypoint policy)
+    "transfer_cube": (
+        "bimanual_viperx_end_effector_transfer_cube.xml",
+        _EndEffectorTransferCubeTask,
+        TransferCubeWaypointPolicy,
+    ),
+    "insertion": (
+        "bimanual_viperx_end_effector_insertion.xml",
+        _EndEffectorInsertionTask,
+        InsertionWaypointPolicy,
+    ),
+}
 
-    def __init__(self):
-        xml = ASSETS_DIR / "bimanual_viperx_end_effector_transfer_cube.xml"
-        self.physics = dm_mujoco.Physics.from_xml_path(str(xml))
+
+class EndEffectorSim:
+    """A mocap-controlled gym-aloha sim (no rendering): reset(object_pose) and step(16-dim action)."""
+
+    def __init__(self, task: str = "transfer_cube"):
+        xml, task_cls, self.policy_cls = EE_TASKS[task]
+        self.task_name = task
+        self.physics = dm_mujoco.Physics.from_xml_path(str(ASSETS_DIR / xml))
         stiffen_mocap_welds(self.physics.model.ptr)
-        self.task = _EndEffectorTransferCubeTask()
+        self.task = task_cls()
         self._env = control.Environment(
             self.physics, self.task, float("inf"), control_timestep=DT, flat_observation=False
         )
 
-    def reset(self, cube_pose: np.ndarray):
-        self.task.cube_pose = np.asarray(cube_pose, np.float64)
+    def reset(self, object_pose: np.ndarray):
+        self.task.object_pose = np.asarray(object_pose, np.float64)
         return self._env.reset()
 
     def step(self, action: np.ndarray):
@@ -155,7 +233,7 @@ class EndEffectorTransferCube:
 @dataclass
 class ExpertEpisode:
     seed: int  # the joint env's reset(seed) gives the same cube pose
-    cube_pose: np.ndarray  # (7,) the pose gym-aloha's reset(seed) places
+    object_pose: np.ndarray  # cube (7,) or peg + socket (14,), as gym-aloha's reset(seed) places them
     joint_targets: np.ndarray  # (EXPERT_STEPS, 14): joint positions after each step, gripper = command
     success: bool  # stage reward 4 reached in the end-effector sim
     success_step: int | None  # first step (1-based) with stage reward 4
@@ -170,16 +248,16 @@ def joint_target(obs: dict) -> np.ndarray:
     return target
 
 
-def run_transfer_cube_expert(seed: int, sim: EndEffectorTransferCube | None = None) -> ExpertEpisode:
-    """One scripted episode in the end-effector sim with the cube where the joint env's reset(seed) puts it."""
-    sim = sim or EndEffectorTransferCube()
-    cube_pose = object_pose("transfer_cube", seed)
-    first = sim.reset(cube_pose)
-    policy = TransferCubeWaypointPolicy(first.observation)
+def run_expert(task: str, seed: int, sim: EndEffectorSim | None = None) -> ExpertEpisode:
+    """One scripted episode in the end-effector sim, objects where the joint env's reset(seed) puts them."""
+    sim = sim if sim is not None and sim.task_name == task else EndEffectorSim(task)
+    pose = object_pose(task, seed)
+    first = sim.reset(pose)
+    policy = sim.policy_cls(first.observation)
     targets, success_step = [], None
     for t in range(EXPERT_STEPS):
         ts = sim.step(policy(t))
         targets.append(joint_target(ts.observation))
         if success_step is None and ts.reward >= MAX_STAGE_REWARD:
             success_step = t + 1
-    return ExpertEpisode(seed, cube_pose, np.asarray(targets), success_step is not None, success_step)
+    return ExpertEpisode(seed, pose, np.asarray(targets), success_step is not None, success_step)

@@ -1,10 +1,10 @@
-"""`cqnas-datagen --suite=aloha`: gym-aloha transfer-cube demonstrations as a LeRobot v3 dataset in the layout
+"""`cqnas-datagen --suite=aloha`: gym-aloha transfer-cube / insertion demonstrations as a LeRobot v3 dataset in the layout
 of LeRobot's aloha datasets (observation.images.top, 14-dim observation.state, 14-dim absolute joint
 action, 50 fps), plus next.reward / next.done / next.success as in the project's Meta-World datasets.
 
-Per episode (seed s): the scripted expert runs in the end-effector sim with the cube where gym-aloha's
-reset(seed=s) puts it (aloha_expert.py); its joint trajectory is then replayed in the joint-space env
-(cqnas_lerobot.envs.aloha_env, reset(seed=s): same cube pose), through the human-like noise model, and the
+Per episode (seed s): the scripted expert runs in the end-effector sim with the objects where gym-aloha's
+reset(seed=s) puts them (aloha_expert.py); its joint trajectory is then replayed in the joint-space env
+(cqnas_lerobot.envs.aloha_env, reset(seed=s): same object poses), through the human-like noise model, and the
 replay is what is recorded. The noise model acts on velocity-like commands in [-1, 1] (it was made for
 Meta-World's delta actions), so each replay step the expert's command is the step towards its next joint
 target from the last executed target, in units of `STEP_SCALE`; the noisy command is integrated back into
@@ -25,11 +25,11 @@ import numpy as np
 
 from cqnas_lerobot.batch_layout import ACTION, DONE, OBS_IMAGES_PREFIX, OBS_STATE, REWARD, SUCCESS
 from cqnas_lerobot.data.noise import HumanNoise, action_jerk, get_preset
+from cqnas_lerobot.envs.aloha_env import TASK_ALIASES, resolve_task
 
 ARM_DIMS = np.r_[0:6, 7:13]  # the 12 arm joints; dims 6 and 13 are the grippers
 ORDER = np.r_[ARM_DIMS, 6, 13]  # arm joints first: HumanNoise treats the leading dims as motion
 STEP_SCALE = np.r_[np.full(12, 0.04), 0.04, 0.04]  # rad (arms) / gripper per unit command; expert <= 0.03
-EXPERT_TASKS = ("transfer_cube", "AlohaTransferCube-v0")
 
 
 class NoisyJointTracker:
@@ -77,11 +77,8 @@ def aloha_features(cfg, camera: str) -> dict:
 
 def check_aloha_config(cfg) -> None:
     """One-line errors for settings that have no meaning for the aloha suite (raised before any work)."""
-    if cfg.task not in EXPERT_TASKS:
-        raise ValueError(
-            f"--task='{cfg.task}': the aloha suite has a scripted expert for transfer_cube only "
-            "(use --task=transfer_cube)"
-        )
+    if cfg.task not in TASK_ALIASES:
+        raise ValueError(f"--task='{cfg.task}' is not a gym-aloha task: use transfer_cube or insertion")
     if len(cfg.cameras) != 1:
         raise ValueError(f"--cameras={cfg.cameras}: the aloha suite renders exactly one camera (e.g. [top])")
     if cfg.obs_type != "pixels_agent_pos" or cfg.lerobot_format:
@@ -119,16 +116,17 @@ def replay_episode(env, episode, tracker: NoisyJointTracker, ds, stop, camera: s
 
 
 def generate_aloha(cfg) -> dict:
-    """Write the transfer-cube dataset described by a GenerateConfig (suite='aloha'); returns the summary."""
+    """Write the dataset described by a GenerateConfig (suite='aloha'); returns the summary."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.utils.constants import HF_LEROBOT_HOME
     from tqdm import tqdm
 
-    from cqnas_lerobot.data.aloha_expert import EndEffectorTransferCube, run_transfer_cube_expert
+    from cqnas_lerobot.data.aloha_expert import EndEffectorSim, run_expert
     from cqnas_lerobot.data.generate import _StopFlag
     from cqnas_lerobot.envs.aloha_env import AlohaEnv
 
     check_aloha_config(cfg)
+    task = resolve_task(cfg.task)
     camera = cfg.cameras[0]
     root = Path(cfg.dataset.root) if cfg.dataset.root else HF_LEROBOT_HOME / cfg.dataset.repo_id
     if root.exists():
@@ -143,10 +141,8 @@ def generate_aloha(cfg) -> dict:
     noise = HumanNoise(replace(noise_cfg, motion_dims=len(ARM_DIMS)), action_dim=len(ORDER))
     tracker = NoisyJointTracker(noise)
 
-    env = AlohaEnv(
-        "transfer_cube", camera=camera, image_size=cfg.image_size, max_episode_steps=cfg.max_episode_steps
-    )
-    sim = EndEffectorTransferCube()
+    env = AlohaEnv(task, camera=camera, image_size=cfg.image_size, max_episode_steps=cfg.max_episode_steps)
+    sim = EndEffectorSim(task)
     ds = LeRobotDataset.create(
         cfg.dataset.repo_id,
         fps=env.fps,
@@ -160,12 +156,12 @@ def generate_aloha(cfg) -> dict:
     attempts = 0
     t0 = time.time()
     with _StopFlag() as stop:
-        bar = tqdm(total=cfg.num_episodes, desc=f"transfer_cube [{cfg.noise}]", unit="ep", dynamic_ncols=True)
+        bar = tqdm(total=cfg.num_episodes, desc=f"{task} [{cfg.noise}]", unit="ep", dynamic_ncols=True)
         try:
             while len(episodes) < cfg.num_episodes and attempts < max_attempts and stop.signum is None:
                 ep_seed = cfg.seed + attempts
                 attempts += 1
-                expert = run_transfer_cube_expert(ep_seed, sim)
+                expert = run_expert(task, ep_seed, sim)
                 skill = noise.reset(np.random.default_rng([cfg.seed, ep_seed]))
                 success, length = replay_episode(
                     env, expert, tracker, ds, stop, camera, cfg.max_episode_steps
@@ -202,7 +198,7 @@ def generate_aloha(cfg) -> dict:
         )
     expert_lengths = [e["expert_length"] for e in episodes if e["expert_success"]]
     summary = {
-        "task": "transfer_cube",
+        "task": task,
         "suite": "aloha",
         "noise": cfg.noise,
         "noise_scale": cfg.noise_scale,

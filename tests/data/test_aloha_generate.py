@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from cqnas_lerobot.data.aloha_expert import EXPERT_STEPS, run_transfer_cube_expert
+from cqnas_lerobot.data.aloha_expert import EXPERT_STEPS, run_expert
 from cqnas_lerobot.data.aloha_generate import STEP_SCALE, NoisyJointTracker
 from cqnas_lerobot.data.generate import GenerateConfig, main
 from cqnas_lerobot.data.noise import HumanNoise, get_preset
@@ -19,7 +19,7 @@ PRESET = REPO / "datasets_cfg/aloha_transfer_cube_noisy.yaml"
 
 
 def test_expert_solves_a_seeded_episode_and_its_joint_replay_does_too():
-    expert = run_transfer_cube_expert(seed=4)
+    expert = run_expert("transfer_cube", seed=4)
     assert expert.success and expert.success_step < 300, expert.success_step
     assert expert.joint_targets.shape == (EXPERT_STEPS, 14)
     grippers = expert.joint_targets[:, [6, 13]]
@@ -27,7 +27,7 @@ def test_expert_solves_a_seeded_episode_and_its_joint_replay_does_too():
 
     env = AlohaEnv("transfer_cube", image_size=16)
     env.reset(seed=4)
-    np.testing.assert_allclose(env.object_pose(), expert.cube_pose, atol=1e-9)  # same cube pose
+    np.testing.assert_allclose(env.object_pose(), expert.object_pose, atol=1e-9)  # same cube pose
     steps = 0
     for target in expert.joint_targets:
         _, reward, terminated, truncated, info = env.step(target)
@@ -37,6 +37,13 @@ def test_expert_solves_a_seeded_episode_and_its_joint_replay_does_too():
     env.close()
     assert terminated and info["is_success"] and reward == 1.0, (steps, info)
     assert abs(steps - expert.success_step) <= 10
+
+
+@pytest.mark.slow
+def test_insertion_expert_inserts_the_peg_in_the_end_effector_sim():
+    expert = run_expert("insertion", seed=1)
+    assert expert.success and expert.success_step < EXPERT_STEPS, expert.success_step
+    assert expert.object_pose.shape == (14,)  # peg and socket
 
 
 def test_noise_tracker_is_exact_when_clean_and_corrects_its_drift_when_noisy():
@@ -93,7 +100,7 @@ def test_datagen_writes_a_lerobot_dataset_in_aloha_layout(tmp_path):
 @pytest.mark.parametrize(
     "kwargs, field",
     [
-        (dict(task="insertion"), "--task"),
+        (dict(task="push-v3"), "--task"),
         (dict(cameras=["top", "angle"]), "--cameras"),
         (dict(suite="x"), "--suite"),
     ],
