@@ -4,7 +4,7 @@
    (mocap) variant of the task that gym-aloha ships (bimanual_viperx_end_effector_*.xml);
 2. the joint trajectory of that episode (6 arm joints per arm, and the normalised gripper COMMAND, not the
    measured finger position: a closed gripper is blocked open by the cube it holds) is recorded;
-3. the recording is replayed as absolute joint targets in the joint-space env with the same cube pose
+3. the recording is replayed as absolute joint targets in the joint-space env with the same object poses
    (cqnas_lerobot/data/aloha_generate.py).
 
 Transfer-cube: the right arm goes above the cube, down, closes and lifts it to the meeting point; the left
@@ -32,36 +32,10 @@ EXPERT_STEPS = 400  # the waypoint schedule's length (ALOHA's scripted episodes 
 MEET_XYZ = np.array([0.0, 0.5, 0.25])  # where the cube changes hands
 
 
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    out = np.zeros(4)
-    mujoco.mju_mulQuat(out, np.asarray(a, np.float64), np.asarray(b, np.float64))
-    return out
-
-
 def axis_angle_quat(axis, degrees: float) -> np.ndarray:
     out = np.zeros(4)
     mujoco.mju_axisAngle2Quat(out, np.asarray(axis, np.float64), np.deg2rad(degrees))
     return out
-
-
-def align_mocaps_with_grippers(physics) -> None:
-    """Put each mocap body where its weld already holds the gripper at the start pose.
-
-    gym-aloha's initialize_robots puts the mocaps at the gripper_link origins, but each weld keeps the mocap
-    ~13 cm ahead of gripper_link, between the fingers (its relpose from qpos0), so the arms would lurch by
-    up to 0.26 rad in the first steps: a jump no human demonstration has.
-    """
-    model, data = physics.model.ptr, physics.data.ptr
-    mujoco.mj_kinematics(model, data)
-    welds = [i for i in range(model.neq) if model.eq_type[i] == mujoco.mjtEq.mjEQ_WELD]
-    for eq in welds:  # each weld ties a mocap body (body1) to a gripper_link (body2)
-        mocap, link = model.body_mocapid[model.eq_obj1id[eq]], model.eq_obj2id[eq]
-        inverse_rel, quat, offset = np.zeros(4), np.zeros(4), np.zeros(3)
-        mujoco.mju_negQuat(inverse_rel, model.eq_data[eq, 6:10])
-        mujoco.mju_mulQuat(quat, data.xquat[link], inverse_rel)
-        mujoco.mju_rotVecQuat(offset, model.eq_data[eq, 3:6], quat)
-        data.mocap_pos[mocap] = data.xpos[link] - offset
-        data.mocap_quat[mocap] = quat
 
 
 class _PlacedObjects:
@@ -72,8 +46,10 @@ class _PlacedObjects:
     object_pose: np.ndarray | None = None
 
     def initialize_episode(self, physics):
+        # gym-aloha's start pose puts each mocap at its gripper_link origin, while the weld holds it ~13 cm
+        # further out, between the fingers: the arms move there in the first ~5 steps (up to 0.26 rad in one
+        # step). Aligning the mocaps instead made 3 of 20 grasps miss (cube far out in x and y), so it stays.
         self.initialize_robots(physics)
-        align_mocaps_with_grippers(physics)
         for i, joint in enumerate(self.object_joints):
             start = physics.model.jnt_qposadr[physics.model.name2id(joint, "joint")]
             physics.data.qpos[start : start + 7] = self.object_pose[7 * i : 7 * i + 7]
@@ -124,7 +100,8 @@ class TransferCubeWaypointPolicy:
     def __init__(self, first_obs: dict):
         left0, right0 = first_obs["mocap_pose_left"], first_obs["mocap_pose_right"]
         cube = first_obs["env_state"][:3]
-        pick_quat = quat_mul(right0[3:], axis_angle_quat([0, 1, 0], -60))  # tilted down towards the cube
+        # Orientations are absolute: identity = the gripper at gym-aloha's nominal start pose.
+        pick_quat = axis_angle_quat([0, 1, 0], -60)  # tilted down towards the cube
         meet_quat = axis_angle_quat([1, 0, 0], 90)  # the left gripper turned to face the right one
         z = np.zeros(3)
         self.left = [
@@ -161,8 +138,8 @@ class InsertionWaypointPolicy:
     def __init__(self, first_obs: dict):
         left0, right0 = first_obs["mocap_pose_left"], first_obs["mocap_pose_right"]
         peg, socket = first_obs["env_state"][:3], first_obs["env_state"][7:10]
-        left_quat = quat_mul(left0[3:], axis_angle_quat([0, 1, 0], 60))
-        right_quat = quat_mul(right0[3:], axis_angle_quat([0, 1, 0], -60))
+        left_quat = axis_angle_quat([0, 1, 0], 60)  # absolute, as in TransferCubeWaypointPolicy
+        right_quat = axis_angle_quat([0, 1, 0], -60)
         meet, lift = self.MEET, self.PEG_LIFT
 
         def arm(start, obj, quat, side: float, z_meet: float):
