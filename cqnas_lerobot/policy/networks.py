@@ -61,6 +61,23 @@ class ConvEncoder(nn.Module):
         return self.net(x.contiguous(memory_format=torch.channels_last)).flatten(1)
 
 
+def gru_over_steps(gru: nn.GRU, x: Tensor) -> Tensor:
+    """nn.GRU(x) (one layer, batch_first, zero initial state) written out with the module's own weights:
+    the input projection of all K steps in one matmul, then the K recurrent steps. Same numbers as the
+    fused kernel; torch.compile can trace it (Dynamo does not trace nn.GRU), so it runs under compile only."""
+    gi = F.linear(x, gru.weight_ih_l0, gru.bias_ih_l0)  # [N, K, 3H]: r, z, n gates' input parts
+    h = x.new_zeros(x.shape[0], gru.hidden_size)
+    out = []
+    for k in range(x.shape[1]):
+        gh = F.linear(h, gru.weight_hh_l0, gru.bias_hh_l0)
+        i_r, i_z, i_n = gi[:, k].chunk(3, dim=-1)
+        h_r, h_z, h_n = gh.chunk(3, dim=-1)
+        r, z = torch.sigmoid(i_r + h_r), torch.sigmoid(i_z + h_z)
+        h = (1 - z) * torch.tanh(i_n + r * h_n) + z * h
+        out.append(h)
+    return torch.stack(out, dim=1)
+
+
 class CriticStream(nn.Module):
     """One stream (value or advantage): features -> per-(k, l) MLP -> GRU over k -> linear head.
 
@@ -125,7 +142,9 @@ class CriticStream(nn.Module):
             x = x + self.step_emb[:k]
         x = F.silu(self.ln1(x))
         x = F.silu(self.ln2(self.fc2(x)))
-        if self.gru is not None:
+        if self.gru is not None and torch.compiler.is_compiling():  # Dynamo cannot trace nn.GRU
+            x = gru_over_steps(self.gru, x.reshape(n * nl, k, -1))
+        elif self.gru is not None:  # eager: the fused kernel (faster than the written-out loop here)
             x, _ = self.gru(x.reshape(n * nl, k, -1))
         return self.head(x).view(n, nl, k, -1)
 

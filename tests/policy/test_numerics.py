@@ -180,3 +180,16 @@ def test_random_shift_equals_drq_grid_sample():
     grid = base.unsqueeze(0).repeat(n, 1, 1, 1) + (shift[:, [1, 0]] * 2.0 / (h + 2 * pad))[:, None, None]
     ref = F.grid_sample(padded, grid, padding_mode="zeros", align_corners=False)
     assert torch.allclose(out, ref, atol=1e-5)
+
+
+def test_gru_over_steps_equals_torch_gru():
+    from cqnas_lerobot.policy.networks import gru_over_steps
+
+    gru = torch.nn.GRU(6, 5, batch_first=True)
+    x = torch.randn(7, 4, 6, requires_grad=True)
+    ref, _ = gru(x)
+    out = gru_over_steps(gru, x)
+    assert torch.allclose(out, ref, atol=1e-6)
+    (g_ref,) = torch.autograd.grad(ref.square().sum(), x)
+    (g_out,) = torch.autograd.grad(gru_over_steps(gru, x).square().sum(), x)
+    assert torch.allclose(g_out, g_ref, atol=1e-5)
