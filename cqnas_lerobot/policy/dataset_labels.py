@@ -9,7 +9,8 @@ each sample's window t .. t+H-1 exactly as cqnas-train's loader + sampler do:
     next.reward          [N, H]  reward_from="success": 1 on the last frame of a successful episode
                                  (frames past the end repeat the last one, masked by next.reward_is_pad)
     next.reward_is_pad   [N, H]  LeRobot's mask when the dataset has next.reward, else t+i past the end
-    next.done            [N, H]  terminal: the last frame of a successful episode
+    terminal             [N]     the sample's episode ended by termination: the last frame of a
+                                 successful episode is terminal (labels.py), as cqnas-train's sampler gives it
     demo                 [N]     the sample's episode is successful
 
 At construction it also refuses a dataset with NaN/inf in the action, the state or the reward it trains on
@@ -31,6 +32,7 @@ from cqnas_lerobot.data import labels
 log = logging.getLogger(__name__)
 
 EPISODE_STATS = ("min", "max", "mean")
+TERMINAL = "terminal"  # per-sample flag of the batch layout (batch_layout.TERMINAL on main)
 
 
 def read_episode_stats(dataset_meta, keys: list[str], stat: str) -> dict[str, dict[int, np.ndarray]]:
@@ -168,11 +170,13 @@ class DatasetLabeller(torch.nn.Module):
         last = (self.episode_end[ep] - 1)[:, None]  # [N, 1] dataset index of the episode's last frame
         q = index[:, None] + torch.arange(self.horizon, device=device)  # frames t .. t+H-1
         success = self.episode_success[ep][:, None].expand_as(q)
-        reward, done = labels.sparse_labels(success, q.clamp(max=last) == last)  # LeRobot's edge padding
+        reward, _ = labels.sparse_labels(success, q.clamp(max=last) == last)  # LeRobot's edge padding
+        # the episode ends with its last frame: terminal when the episode is successful (same rule)
+        _, terminal = labels.sparse_labels(success[:, 0], torch.ones_like(success[:, 0]))
         out = dict(batch)
         if not self.reward_column:
             out[bl.REWARD] = reward
         if not isinstance(batch.get(bl.REWARD + bl.PAD_SUFFIX), Tensor):
             out[bl.REWARD + bl.PAD_SUFFIX] = q > last  # LeRobot gives it only with a next.reward column
-        out[bl.DONE], out[bl.DEMO] = done, self.episode_success[ep]
+        out[TERMINAL], out[bl.DEMO] = terminal, self.episode_success[ep]
         return out

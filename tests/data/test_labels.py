@@ -84,7 +84,8 @@ def test_plugin_labels_equal_the_loaders(random_dataset, rule):
         np.testing.assert_array_equal(rewards, data.rewards[idx])
         np.testing.assert_array_equal(rewards, sampled[bl.REWARD].numpy())
         np.testing.assert_array_equal(labelled[bl.REWARD + bl.PAD_SUFFIX].numpy(), pad)
-        np.testing.assert_array_equal(labelled[bl.DONE].numpy(), data.dones[idx])
+        episode_last = np.repeat(data.episode_starts + data.episode_lengths, data.episode_lengths) - 1
+        np.testing.assert_array_equal(labelled["terminal"].numpy(), data.dones[episode_last])
         np.testing.assert_array_equal(labelled[bl.DEMO].numpy(), sampled[bl.DEMO].numpy())
 
 
@@ -98,7 +99,7 @@ def test_reward_less_dataset_gets_sparse_success_rewards(random_dataset):
     labelled = CQNASPolicy(policy_config(meta), dataset_meta=meta).label_rewards(batch)
     ends = np.asarray(meta.episodes["dataset_to_index"]) - 1
     assert np.flatnonzero(labelled[bl.REWARD][:, 0].numpy()).tolist() == ends.tolist()
-    assert labelled[bl.DEMO].all() and labelled[bl.DONE][:, 0].sum() == len(ends)
+    assert labelled[bl.DEMO].all() and labelled["terminal"].all()
 
 
 def test_nan_in_a_batch_is_refused_naming_key_and_episode(random_dataset):
