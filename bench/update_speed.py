@@ -3,6 +3,7 @@
     python bench/update_speed.py            # paper-size pixel + state configs, small configs, acting latency
     python bench/update_speed.py --quick    # small configs and acting only (about a minute)
     python bench/update_speed.py --repeats 2 --bf16   # bfloat16 autocast as well as float32
+    python bench/update_speed.py --quick --compile --threads 1   # + torch.compile rows (eager vs compiled)
 
 One update = forward (TD target with greedy action at s', online + target critic) + backward + AdamW step
 + Polyak target update, on a random batch in the batch_layout format. Reference numbers from the authors'
@@ -44,6 +45,15 @@ SETTINGS = {
     ),
     "state small (obs16 D4 K4 B128 h256)": (dict(STATE, hidden_dim=256), 128, 16, 4, 0, 84, None),
 }
+# The state CPU presets (policies/push_state.json and its paper-recipe variant: obs 39, D 4, batch 64 + 64).
+CPU_STATE = dict(frame_stack=1, action_sequence=4, hidden_dim=128, feature_dim=64)
+CPU_PRESETS = {
+    "state CPU preset (obs39 D4 K4 B128 h128, C51 dueling)": (CPU_STATE, 128, 39, 4, 0, 84, None),
+    "state CPU paper recipe (obs39 D4 K4 B128 h128, MSE 3-step)": (
+        dict(CPU_STATE, use_dueling=False, use_distributional=False, backup="n_step", n_step=3),
+        128, 39, 4, 0, 84, None,
+    ),
+}  # fmt: skip
 AUTHORS_CQN = {"pixel paper (1x84px, S4 K16 B512 D4)": 5.1, "state paper (obs64 D19 K4 B128 h1024)": 0.0127}
 
 
@@ -100,6 +110,30 @@ def time_updates(cfg: CQNASConfig, n: int, repeats: int) -> tuple[float, float]:
     return (time.perf_counter() - t) / repeats, counter.get_total_flops() / 1e9
 
 
+def time_compiled_updates(cfg: CQNASConfig, n: int, repeats: int) -> tuple[float, float]:
+    """(seconds per update, seconds of the first call: compilation) with policy.use_torch_compile."""
+    cfg.use_torch_compile = True
+    policy = CQNASPolicy(cfg).train()
+    opt = cfg.get_optimizer_preset().build(policy.get_optim_params())
+    batch = make_batch(cfg, n)
+
+    def step():
+        loss, _ = policy.forward(batch)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        policy.update()
+
+    t = time.perf_counter()
+    step()
+    compile_s = time.perf_counter() - t
+    step()  # a recompile, if any, happens here
+    t = time.perf_counter()
+    for _ in range(repeats):
+        step()
+    return (time.perf_counter() - t) / repeats, compile_s
+
+
 def matmul_peak_gflops(repeats: int = 10) -> float:
     """fp32 GEMM throughput at the critic's shapes (rows x 1024 @ 1024 x 3072, the GRU's input projection)."""
     a, b = torch.randn(1536, 1024), torch.randn(1024, 3072)
@@ -151,6 +185,7 @@ def main() -> None:
     parser.add_argument("--bf16", action="store_true", help="also time bfloat16 autocast")
     parser.add_argument("--only-bf16", action="store_true", help="time bfloat16 autocast only")
     parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--compile", action="store_true", help="also time torch.compile'd updates")
     parser.add_argument("--no-pixel-paper", action="store_true", help="skip the slowest row (minutes here)")
     args = parser.parse_args()
     if args.threads:
@@ -164,7 +199,7 @@ def main() -> None:
           "| floor here (work / peak) | CQN s/update | CQN-AS / CQN: time (work) | authors CQN-AS "
           "| speed-up vs authors |")  # fmt: skip
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    for name, (kw, n, d_s, d_a, cams, size, ref) in SETTINGS.items():
+    for name, (kw, n, d_s, d_a, cams, size, ref) in {**SETTINGS, **CPU_PRESETS}.items():
         if (args.quick and ref is not None) or (args.no_pixel_paper and name.startswith("pixel paper")):
             continue
         for bf16 in precisions:
@@ -179,6 +214,18 @@ def main() -> None:
             print(f"| {name} | {'bf16' if bf16 else 'fp32'} | {fmt(t_as)} | {1 / t_as:.2f} | {work:.1f} | "
                   f"{work / t_as / peak:.0%} | {fmt(work / peak)} | {fmt(t_cqn)} | "
                   f"{t_as / t_cqn:.2f} ({work / work_cqn:.2f}) | {authors} | {speedup} |", flush=True)  # fmt: skip
+    if args.compile:
+        print()
+        print("| setting | eager s/update | compiled s/update | compiled updates/s | speed-up | first call "
+              "(compilation) |")  # fmt: skip
+        print("| --- | --- | --- | --- | --- | --- |")
+        for name, (kw, n, d_s, d_a, cams, size, ref) in {**SETTINGS, **CPU_PRESETS}.items():
+            if (args.quick and ref is not None) or (args.no_pixel_paper and name.startswith("pixel paper")):
+                continue
+            t_eager, _ = time_updates(make_config(kw, d_s, d_a, cams, size), n, args.repeats)
+            t_comp, first = time_compiled_updates(make_config(kw, d_s, d_a, cams, size), n, args.repeats)
+            print(f"| {name} | {fmt(t_eager)} | {fmt(t_comp)} | {1 / t_comp:.2f} | {t_eager / t_comp:.2f}x | "
+                  f"{first:.0f} s |", flush=True)  # fmt: skip
     print()
     print("| acting (batch 1, temporal ensemble) | precision | select_action |")
     print("| --- | --- | --- |")
