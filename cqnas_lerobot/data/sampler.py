@@ -49,6 +49,24 @@ def _grow(arr: np.ndarray, capacity: int) -> np.ndarray:
     return new
 
 
+def _with_final_row(final_frame, state_key, actions, rewards, states, images, dones):
+    """The episode's arrays with one more row: the final observation (state / images); action, reward and
+    done of that row are placeholders that no window reads."""
+    length = len(actions)
+    if states is not None:
+        final_state = np.asarray(final_frame[state_key], np.float32).reshape(1, -1)
+        states = np.concatenate([np.asarray(states, np.float32).reshape(length, -1), final_state])
+    images = {k: np.concatenate([np.asarray(v), np.asarray(final_frame[k])[None]]) for k, v in images.items()}
+    dones = np.zeros(length, bool) if dones is None else np.asarray(dones, bool).reshape(length)
+    return (
+        np.concatenate([actions, np.zeros_like(actions[:1])]),
+        np.append(np.asarray(rewards, np.float32).reshape(length), 0.0),
+        states,
+        images,
+        np.append(dones, False),
+    )
+
+
 class EpisodeBuffer:
     """Episodes stored back to back in flat arrays; samples batch_layout windows.
 
@@ -199,16 +217,8 @@ class EpisodeBuffer:
         actions = np.asarray(actions, dtype=np.float32)
         length = len(actions)
         if final_frame is not None:  # one more observation row: state / images get it, the rest is unused
-            states = None if states is None else np.concatenate([np.asarray(states, np.float32).reshape(length, -1),
-                                                                 np.asarray(final_frame[self.state_key], np.float32).reshape(1, -1)])  # fmt: skip
-            images = {
-                k: np.concatenate([np.asarray(v), np.asarray(final_frame[k])[None]])
-                for k, v in (images or {}).items()
-            }
-            actions = np.concatenate([actions, np.zeros_like(actions[:1])])
-            rewards = np.append(np.asarray(rewards, np.float32).reshape(length), 0.0)
-            dones = np.append(
-                np.zeros(length, bool) if dones is None else np.asarray(dones, bool).reshape(length), False
+            actions, rewards, states, images, dones = _with_final_row(
+                final_frame, self.state_key, actions, rewards, states, images or {}, dones
             )
         rows = len(actions)
         if length < 1:
