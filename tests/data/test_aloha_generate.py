@@ -39,7 +39,6 @@ def test_expert_solves_a_seeded_episode_and_its_joint_replay_does_too():
     assert abs(steps - expert.success_step) <= 10
 
 
-@pytest.mark.slow
 def test_insertion_expert_inserts_the_peg_in_the_end_effector_sim():
     expert = run_expert("insertion", seed=1)
     assert expert.success and expert.success_step < EXPERT_STEPS, expert.success_step
