@@ -155,6 +155,10 @@ class Trainer:
     def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return action_bounds(self.action_space, self.data.actions)
 
+    def to_frames(self, obs: dict) -> dict[str, np.ndarray]:
+        """Replay frames of env observations: what the policy sees, at the dataset's size."""
+        return self.actor.frames(self.actor.observe(obs, getattr(self.envs, "tasks", None)))
+
     def random_actions(self, n: int) -> np.ndarray:
         low, high = self.action_bounds
         return self.rng.uniform(low, high, (n, len(low))).astype(np.float32)
@@ -355,7 +359,7 @@ class Trainer:
             else:
                 actions = self.actor.act(batch, explore=True)
             actions = np.clip(actions, *self.action_bounds)  # store what the env executes
-            obs, finished, done = rollout_step(self.envs, obs, actions, records, self.actor.frames(batch))
+            obs, finished, done = rollout_step(self.envs, obs, actions, records, self.to_frames)
             for _, record, success in finished:
                 self.store_episode(record, success)
             if done.any():

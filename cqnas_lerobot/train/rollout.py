@@ -41,7 +41,7 @@ def observe(obs: dict, tasks: list[str] | None, env_preprocessor) -> dict:
     task strings, the env's preprocessor."""
     batch = preprocess_observation(obs)
     n = len(next(iter(batch.values()))) if batch else 1
-    batch["task"] = list(tasks) if tasks is not None else [""] * n
+    batch["task"] = (list(tasks) if len(tasks) == n else [tasks[0]] * n) if tasks else [""] * n
     return env_preprocessor(batch)
 
 
@@ -116,13 +116,16 @@ class EpisodeRecord:
         return len(self.actions)
 
 
-def rollout_step(envs, obs: dict, actions: np.ndarray, records: list[EpisodeRecord], frames=None):
+def rollout_step(
+    envs, obs: dict, actions: np.ndarray, records: list[EpisodeRecord], to_frames=flatten_frames
+):
     """Step every env once, record (o_t, a_t, r_t) and return (next obs, finished [(record, success)]).
 
-    `frames`: the replay frames of `obs` (Actor.frames; default: flatten_frames(obs)). With same-step
-    autoreset the returned obs of a finished env is already its next episode's first one.
+    `to_frames`: env observations -> replay frames (cqnas-train: Actor.frames of Actor.observe, at the
+    dataset's size, for any LeRobot env). With same-step autoreset the returned obs of a finished env is
+    already its next episode's first one.
     """
-    frames = flatten_frames(obs) if frames is None else frames
+    frames = to_frames(obs)
     next_obs, reward, terminated, truncated, info = envs.step(actions)
     successes = step_success(info, len(records))  # lerobot-eval's reading (OnlineEnvs gives it directly)
     finished = []

@@ -144,7 +144,9 @@ def test_ctrl_c_mid_run_leaves_a_checkpoint_that_resume_continues(reach_state_da
         f"--output_dir={out}", "--offline_steps=1000000", "--online_steps=0", "--save_freq=0",
         "--batch_size=16", "--eval_episodes=1", "--video_episodes=0", "--log_freq=5",
     ]  # fmt: skip
-    proc = run_cli(args)
+    # A shell that starts pytest in the background ignores SIGINT for it, and children inherit that: give
+    # the run the default handler back, as a terminal's Ctrl-C finds it.
+    proc = run_cli(args, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     metrics, deadline = out / "metrics.jsonl", time.time() + 240
     while time.time() < deadline and proc.poll() is None:
         if metrics.exists() and len(metrics.read_text().splitlines()) >= 3:  # >= 15 updates done
