@@ -48,7 +48,7 @@ from cqnas_lerobot.train.export import export_policy, push_policy
 from cqnas_lerobot.train.preflight import check_env, check_policy_matches_dataset, dataset_schema
 from cqnas_lerobot.train.replay import ReplayMixer, buffer_arrays, buffer_from_arrays, empty_like
 from cqnas_lerobot.train.resume import reopen_phases
-from cqnas_lerobot.train.rollout import Actor, EpisodeRecord, batched, observe, rollout_step
+from cqnas_lerobot.train.rollout import Actor, EpisodeRecord, observe, rollout_step
 from cqnas_lerobot.train.run_log import RunLog
 
 PROG = "cqnas-train"
@@ -174,6 +174,10 @@ class Trainer:
     @functools.cached_property
     def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return action_bounds(self.action_space, self.data.actions)
+
+    def to_frames(self, obs: dict) -> dict[str, np.ndarray]:
+        """Replay frames of env observations: what the policy sees, at the dataset's size."""
+        return self.actor.frames(self.actor.observe(obs, getattr(self.envs, "tasks", None)))
 
     def random_actions(self, n: int) -> np.ndarray:
         low, high = self.action_bounds
@@ -406,9 +410,7 @@ class Trainer:
             else:
                 actions = self.actor.act(batch, explore=True)
             actions = np.clip(actions, *self.action_bounds)  # store what the env executes
-            obs, finished, done = rollout_step(
-                self.envs, obs, actions, records, self.actor.frames(batch), self.final_frames
-            )
+            obs, finished, done = rollout_step(self.envs, obs, actions, records, self.to_frames)
             for _, record, success in finished:
                 self.store_episode(record, success)
             if done.any():
@@ -437,10 +439,6 @@ class Trainer:
         self.log.evals(s["evals"], s["update"])
         self.save()
         log.info("online phase: success %.2f over %d episodes", row["success_rate"], row["episodes"])
-
-    def final_frames(self, obs: dict) -> dict[str, np.ndarray]:
-        """Replay frames of one env's final observation (a time-limited episode's, from info["final_obs"])."""
-        return {k: v[0] for k, v in self.actor.frames(self.actor.observe(batched(obs))).items()}
 
     def store_episode(self, record: EpisodeRecord, success: bool) -> None:
         """A finished online episode joins the replay; on success it is relabelled as a demo."""

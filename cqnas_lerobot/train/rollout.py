@@ -41,7 +41,7 @@ def observe(obs: dict, tasks: list[str] | None, env_preprocessor) -> dict:
     task strings, the env's preprocessor."""
     batch = preprocess_observation(obs)
     n = len(next(iter(batch.values()))) if batch else 1
-    batch["task"] = list(tasks) if tasks is not None else [""] * n
+    batch["task"] = (list(tasks) if len(tasks) == n else [tasks[0]] * n) if tasks else [""] * n
     return env_preprocessor(batch)
 
 
@@ -117,27 +117,26 @@ class EpisodeRecord:
         return len(self.actions)
 
 
-def _single_frame(obs: dict) -> dict[str, np.ndarray]:
-    """flatten_frames of ONE env's observation (a vector env's info["final_obs"][i])."""
-    return {k: v[0] for k, v in flatten_frames(batched(obs)).items()}
+def _single_frame(obs: dict, to_frames=flatten_frames) -> dict[str, np.ndarray]:
+    """to_frames of ONE env's observation (a vector env's info["final_obs"][i])."""
+
+    def batched(x):
+        return {k: batched(v) for k, v in x.items()} if isinstance(x, dict) else np.asarray(x)[None]
+
+    return {k: v[0] for k, v in to_frames(batched(obs)).items()}
 
 
-def batched(obs):
-    """One env's observation (nested dict of arrays) as a batch of one."""
-    return {k: batched(v) for k, v in obs.items()} if isinstance(obs, dict) else np.asarray(obs)[None]
-
-
-def rollout_step(envs, obs: dict, actions: np.ndarray, records: list[EpisodeRecord], frames=None,
-                 final_frames=None):  # fmt: skip
+def rollout_step(
+    envs, obs: dict, actions: np.ndarray, records: list[EpisodeRecord], to_frames=flatten_frames
+):
     """Step every env once, record (o_t, a_t, r_t) and return (next obs, finished [(record, success)]).
 
-    `frames`: the replay frames of `obs` (Actor.frames; default: flatten_frames(obs)). With same-step
-    autoreset the returned obs of a finished env is already its next episode's first one; the finished
-    episode's last observation is in info["final_obs"]: a time-limited (truncated) episode keeps it
-    (`final_frames`: one env's observation -> its replay frames; default flatten_frames), so the critic
-    can bootstrap through the cut.
+    `to_frames`: env observations -> replay frames (cqnas-train: Actor.frames of Actor.observe, at the
+    dataset's size, for any LeRobot env). With same-step autoreset the returned obs of a finished env is
+    already its next episode's first one; the finished episode's last observation is in info["final_obs"]:
+    a time-limited (truncated) episode keeps it, so the critic can bootstrap through the cut.
     """
-    frames = flatten_frames(obs) if frames is None else frames
+    frames = to_frames(obs)
     next_obs, reward, terminated, truncated, info = envs.step(actions)
     successes = step_success(info, len(records))  # lerobot-eval's reading (OnlineEnvs gives it directly)
     finished = []
@@ -146,7 +145,7 @@ def rollout_step(envs, obs: dict, actions: np.ndarray, records: list[EpisodeReco
         if terminated[i] or truncated[i]:
             final = info.get("final_obs")
             if truncated[i] and not terminated[i] and final is not None and final[i] is not None:
-                record.final_frame = (final_frames or _single_frame)(final[i])
+                record.final_frame = _single_frame(final[i], to_frames)
             finished.append((i, record, bool(successes[i])))
             records[i] = EpisodeRecord()
     return next_obs, finished, terminated | truncated
