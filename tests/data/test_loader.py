@@ -98,8 +98,11 @@ def test_cache_too_big(wrist_video_dataset):
 
 
 def test_missing_root(tmp_path):
-    with pytest.raises(DatasetValidationError, match="no LeRobot v3 dataset found"):
+    with pytest.raises(
+        DatasetValidationError, match=r"root='.*nothing' does not exist: check --dataset.root"
+    ) as err:
         load_dataset(DatasetConfig(repo_id="test/none", root=str(tmp_path / "nothing")))
+    assert "hub" not in str(err.value) and "offline" not in str(err.value).lower()  # a local root
 
 
 def test_episode_subset_decodes_the_same_frames(wrist_video_dataset):
