@@ -87,10 +87,8 @@ def make_batch(cfg: CQNASConfig, n: int) -> dict:
     return batch
 
 
-def time_updates(cfg: CQNASConfig, n: int, repeats: int) -> tuple[float, float]:
-    """(seconds per update, GFLOP per update); the warm-up update is the one whose FLOPs are counted."""
-    from torch.utils.flop_counter import FlopCounterMode
-
+def update_step(cfg: CQNASConfig, n: int):
+    """One update on a fixed random batch: forward (TD target, demo losses) + backward + AdamW + target."""
     policy = CQNASPolicy(cfg).train()
     opt = cfg.get_optimizer_preset().build(policy.get_optim_params())
     batch = make_batch(cfg, n)
@@ -102,6 +100,14 @@ def time_updates(cfg: CQNASConfig, n: int, repeats: int) -> tuple[float, float]:
         opt.step()
         policy.update()
 
+    return step
+
+
+def time_updates(cfg: CQNASConfig, n: int, repeats: int) -> tuple[float, float]:
+    """(seconds per update, GFLOP per update); the warm-up update is the one whose FLOPs are counted."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    step = update_step(cfg, n)
     with FlopCounterMode(display=False) as counter:
         step()  # warm-up
     t = time.perf_counter()
@@ -113,17 +119,7 @@ def time_updates(cfg: CQNASConfig, n: int, repeats: int) -> tuple[float, float]:
 def time_compiled_updates(cfg: CQNASConfig, n: int, repeats: int) -> tuple[float, float]:
     """(seconds per update, seconds of the first call: compilation) with policy.use_torch_compile."""
     cfg.use_torch_compile = True
-    policy = CQNASPolicy(cfg).train()
-    opt = cfg.get_optimizer_preset().build(policy.get_optim_params())
-    batch = make_batch(cfg, n)
-
-    def step():
-        loss, _ = policy.forward(batch)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        policy.update()
-
+    step = update_step(cfg, n)
     t = time.perf_counter()
     step()
     compile_s = time.perf_counter() - t
