@@ -295,7 +295,7 @@ class EpisodeBuffer:
         """Flat indices of all frames (the rows a sample can start at)."""
         if self._frames is None:
             self._frames = (
-                self._frame_indices(range(self.num_episodes)) if self._ep_final and any(self._ep_final)
+                self._frame_indices(range(self.num_episodes)) if any(self._ep_final)
                 else np.arange(self._n, dtype=np.int64)
             )  # fmt: skip
         return self._frames

@@ -410,7 +410,9 @@ class Trainer:
             else:
                 actions = self.actor.act(batch, explore=True)
             actions = np.clip(actions, *self.action_bounds)  # store what the env executes
-            obs, finished, done = rollout_step(self.envs, obs, actions, records, self.to_frames)
+            # the batch the policy acted on gives the replay frames (one observe per step, not two)
+            frames = self.actor.frames(batch)
+            obs, finished, done = rollout_step(self.envs, obs, actions, records, self.to_frames, frames)
             for _, record, success in finished:
                 self.store_episode(record, success)
             if done.any():

@@ -127,16 +127,17 @@ def _single_frame(obs: dict, to_frames=flatten_frames) -> dict[str, np.ndarray]:
 
 
 def rollout_step(
-    envs, obs: dict, actions: np.ndarray, records: list[EpisodeRecord], to_frames=flatten_frames
+    envs, obs: dict, actions: np.ndarray, records: list[EpisodeRecord], to_frames=flatten_frames, frames=None
 ):
     """Step every env once, record (o_t, a_t, r_t) and return (next obs, finished [(record, success)]).
 
     `to_frames`: env observations -> replay frames (cqnas-train: Actor.frames of Actor.observe, at the
-    dataset's size, for any LeRobot env). With same-step autoreset the returned obs of a finished env is
-    already its next episode's first one; the finished episode's last observation is in info["final_obs"]:
-    a time-limited (truncated) episode keeps it, so the critic can bootstrap through the cut.
+    dataset's size, for any LeRobot env); `frames`: to_frames(obs) when the caller has it already. With
+    same-step autoreset the returned obs of a finished env is already its next episode's first one; the
+    finished episode's last observation is in info["final_obs"]: a time-limited (truncated) episode keeps it,
+    so the critic can bootstrap through the cut.
     """
-    frames = to_frames(obs)
+    frames = to_frames(obs) if frames is None else frames
     next_obs, reward, terminated, truncated, info = envs.step(actions)
     successes = step_success(info, len(records))  # lerobot-eval's reading (OnlineEnvs gives it directly)
     finished = []
