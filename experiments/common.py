@@ -71,6 +71,7 @@ class Observation:
     train_config: str  # cqnas-train config
     train_args: dict  # CPU-size overrides for cqnas-train
     env_args: dict  # --env.* for lerobot-eval (cqnas-train's come from train_config)
+    eval_env_type: str = "cqnas_metaworld"  # lerobot-eval --env.type for ACT: where cqnas-train evaluates
 
 
 OBSERVATIONS = {
@@ -82,6 +83,10 @@ OBSERVATIONS = {
         "pixels", "datasets_cfg/metaworld_noisy.yaml", {"state_type": "hand"},
         "policies/drawer_open_pixels.json", CPU_PIXELS,
         {"obs_type": "pixels_agent_pos", "state_type": "hand", "cameras": "[corner2]", "image_size": 84},
+    ),
+    "aloha_pixels": Observation(  # gym-aloha: 84x84 top camera (one cheap render per step) + 14-dim joints
+        "aloha_pixels", "datasets_cfg/aloha_transfer_cube_noisy.yaml", {}, "policies/transfer_cube_pixels.json",
+        {}, {"obs_type": "pixels_agent_pos", "camera": "top", "image_size": 84}, eval_env_type="cqnas_aloha",
     ),
 }  # fmt: skip
 
@@ -572,7 +577,7 @@ def act_train_args(args, run: Run, data: Dataset, out_dir: Path, act: dict, step
 
 def act_eval_args(args, run: Run, policy_dir: Path, out_dir: Path, episode_length: int) -> tuple[list, dict]:
     o = OBSERVATIONS[run.obs]
-    env = {"env.type": "cqnas_metaworld", "env.task": run.task, "env.episode_length": episode_length}
+    env = {"env.type": o.eval_env_type, "env.task": run.task, "env.episode_length": episode_length}
     env.update({f"env.{k}": v for k, v in o.env_args.items()})
     extra_env = {}
     if run.obs == "state":  # the plugin env copies the state into observation.environment_state

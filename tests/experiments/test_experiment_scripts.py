@@ -4,7 +4,7 @@ dataset, 5 offline updates, 10 online steps, one 20-step evaluation episode, tin
 
 import json
 import sys
-import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +43,18 @@ def check_outputs(out: Path, name: str, n_runs: int) -> dict:
     return results
 
 
+@contextmanager
+def nothing_runs():
+    """Fail if any tool (cqnas-train, cqnas-datagen, lerobot-train, lerobot-eval) is launched."""
+
+    def refuse(tool, args, *rest, **kwargs):
+        raise AssertionError(f"{tool} ran again: {' '.join(args)}")
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(common, "run_tool", refuse)
+        yield
+
+
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("datasets")
@@ -70,11 +82,10 @@ def test_main_comparison_and_resume(main_out, cache):
     # resumable: every run's JSON exists, so a rerun trains nothing
     jsons = sorted(main_out.glob("runs/*/*/*/seed0.json"))
     stamps = [p.stat().st_mtime_ns for p in jsons]
-    t0 = time.perf_counter()
-    main_comparison.main(
-        tiny(main_out, cache, "--pixel_tasks", "none", "--methods", "cqnas_k16", "cqn", "act")
-    )
-    assert time.perf_counter() - t0 < 10
+    with nothing_runs():
+        main_comparison.main(
+            tiny(main_out, cache, "--pixel_tasks", "none", "--methods", "cqnas_k16", "cqn", "act")
+        )
     assert [p.stat().st_mtime_ns for p in jsons] == stamps
 
 
@@ -161,7 +172,6 @@ def test_campaign_keeps_records_and_continues_from_them(tmp_path, cache):
     assert comp["a"] == "cqnas_k4" and comp["b"] == "cqn" and len(comp["iqm_diff"]) == 3
     assert (records / f"curves_noisy_{TASK}.png").stat().st_size > 5_000
     assert (records / "profiles_noisy.png").stat().st_size > 5_000
-    t0 = time.perf_counter()
-    campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough])
-    assert time.perf_counter() - t0 < 60  # nothing trained again
+    with nothing_runs():
+        campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough])
     assert len(sorted((tmp_path / "out2").glob("noisy/runs/*/*/*/seed0.json"))) == 2

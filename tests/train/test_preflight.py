@@ -17,7 +17,7 @@ from lerobot.configs.policies import PreTrainedConfig
 from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
 from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy
-from cqnas_lerobot.train.cli import train
+from cqnas_lerobot.train.cli import Trainer, train
 from cqnas_lerobot.train.config import CQNASTrainConfig
 from cqnas_lerobot.train.preflight import FeatureMismatchError
 
@@ -29,8 +29,6 @@ REPO = Path(__file__).resolve().parents[2]
 TINY_POLICY = dict(
     frame_stack=1, action_sequence=4, hidden_dim=64, feature_dim=32, device="cpu", push_to_hub=False
 )
-# env build + one reset: 3-8 s measured on the shared 2-core CPU; the old failure came after training
-REFUSE_WITHIN_S = 60
 
 
 def own_dataset(root: Path, **kwargs) -> DatasetConfig:
@@ -38,20 +36,21 @@ def own_dataset(root: Path, **kwargs) -> DatasetConfig:
     return DatasetConfig(repo_id="test/ds", root=str(root), success_from="all")
 
 
-def refused(cfg: CQNASTrainConfig, *expected: str) -> float:
-    """train(cfg) must refuse before any update, naming every `expected` piece; returns the seconds."""
-    t0 = time.perf_counter()
-    with pytest.raises(FeatureMismatchError) as err:
+def no_update(self):
+    raise AssertionError("an update ran before the mismatch was refused")
+
+
+def refused(cfg: CQNASTrainConfig, *expected: str) -> None:
+    """train(cfg) must refuse before any update (the old failure came after training), naming every
+    `expected` piece."""
+    with pytest.MonkeyPatch.context() as patch, pytest.raises(FeatureMismatchError) as err:
+        patch.setattr(Trainer, "update", no_update)
         train(cfg)
-    seconds = time.perf_counter() - t0
     message = str(err.value)
     assert "\n" not in message
     for piece in expected:
         assert piece in message, (piece, message)
-    assert seconds < REFUSE_WITHIN_S, seconds
     assert not (Path(cfg.output_dir) / "checkpoints").exists()  # refused before training, nothing to keep
-    print(f"refused after {seconds:.1f} s: {message}")
-    return seconds
 
 
 def config(dataset, out, env, **overrides) -> CQNASTrainConfig:
