@@ -133,7 +133,9 @@ def test_readme_pixel_preset_on_a_39_dim_dataset_is_refused_before_training(tmp_
     print(f"cqnas-train refused after {seconds:.1f} s (process start included): {line}")
 
 
-def test_ctrl_c_mid_run_leaves_a_checkpoint_that_resume_continues(reach_state_dataset, tmp_path):
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["ctrl_c", "sigterm"])
+def test_a_stop_mid_run_leaves_a_checkpoint_that_resume_continues(reach_state_dataset, tmp_path, stop):
+    """Ctrl-C, or SIGTERM (a scheduler's stop, `kill`, a timeout), saves the state reached."""
     out, ds = tmp_path / "run", reach_state_dataset
     args = [
         f"--dataset.repo_id={ds.repo_id}", f"--dataset.root={ds.root}", "--dataset.camera_keys=[]",
@@ -153,7 +155,7 @@ def test_ctrl_c_mid_run_leaves_a_checkpoint_that_resume_continues(reach_state_da
         time.sleep(0.2)
     assert proc.poll() is None, proc.stdout.read()
     assert not (out / "checkpoints").exists()  # save_freq=0: no periodic checkpoint to fall back on
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(stop)
     output, _ = proc.communicate(timeout=120)
     assert proc.returncode != 0
     assert "--resume=true" in output, output[-3000:]

@@ -5,6 +5,7 @@ without repeated rows, only the newest checkpoints kept, metrics.jsonl even when
 import json
 
 import pytest
+import torch
 
 from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
 from cqnas_lerobot.policy import CQNASConfig
@@ -73,3 +74,28 @@ def test_finished_run_is_extended_to_a_larger_budget(reach_state_dataset, tmp_pa
     with pytest.raises(RuntimeError, match="--online_steps=10 is below the 30 online env steps"):
         train(small_config(reach_state_dataset, out, resume=True, online_steps=10))
     assert json.loads((out / "train_config.json").read_text())["online_steps"] == 30
+
+
+def test_resume_keeps_the_hard_target_copy_schedule(reach_state_dataset, tmp_path):
+    """Hard target copies every 4 updates: restored at update 7, the next update (8) copies, as it would
+    have without the stop (the policy's update counter came back at 0: the copy would wait until update 11)."""
+    from cqnas_lerobot.train import checkpoint as ckpt
+    from cqnas_lerobot.train.cli import prepare
+
+    policy = dict(TINY_POLICY, critic_target_tau=1.0, critic_target_update_freq=4)
+    out = tmp_path / "run"
+    cfg = dict(offline_steps=7, online_steps=0, save_freq=7, eval_episodes=0)
+    train(small_config(reach_state_dataset, out, policy=CQNASConfig(**policy), **cfg))
+    trainer = prepare(
+        small_config(reach_state_dataset, out, policy=CQNASConfig(**policy), resume=True, **cfg)
+    )
+    trainer.restore(ckpt.latest_checkpoint(out))
+    assert trainer.state["update"] == 7
+
+    def target_is_online() -> bool:
+        pairs = zip(trainer.policy.critic.parameters(), trainer.policy.critic_target.parameters())
+        return all(torch.equal(a, b) for a, b in pairs)
+
+    assert not target_is_online()  # 3 updates since the copy at update 4
+    trainer.update()
+    assert target_is_online()  # update 8: copied

@@ -1,0 +1,477 @@
+"""The offline-to-online run of cqnas-train: one `Trainer` holds its state; `update()` is one gradient step,
+`run()` the whole run (offline phase, online phase, export).
+
+Data path: LeRobot dataset -> EpisodeBuffer (+ online EpisodeBuffer) -> ReplayMixer (256 all + 256 demo)
+-> preprocessor (normalise) -> CQNASPolicy.forward -> AdamW -> policy.update() (target critic).
+Acting: env obs -> preprocess_observation -> preprocessor -> select_action (temporal ensemble, noise)
+-> postprocessor (un-scale) -> env.
+
+Several GPUs, as lerobot-train does it: `accelerate launch --multi_gpu --num_processes=N $(which cqnas-train) ...`.
+The offline phase is data-parallel (DDP: every process samples its own batch, gradients are averaged, so the
+effective batch is N x batch_size); evaluation, checkpoints and logs come from the main process only. The
+online phase is one actor loop (its envs are the parallel part, `--n_envs`, `--async_envs`), so it runs on the
+main process and the others stop after the offline checkpoint.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import time
+from pathlib import Path
+
+import draccus
+import numpy as np
+import torch
+from accelerate import Accelerator
+from accelerate.utils import DistributedDataParallelKwargs
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.policies.factory import make_pre_post_processors
+from lerobot.utils.utils import init_logging
+from tqdm import tqdm
+
+from cqnas_lerobot.batch_layout import ACTION, DEMO, OBS_STATE
+from cqnas_lerobot.data.loader import OfflineData, load_dataset, policy_stats
+from cqnas_lerobot.envs.lerobot_envs import action_bounds, env_processors, make_online_envs
+from cqnas_lerobot.policy import CQNASPolicy
+from cqnas_lerobot.train import checkpoint as ckpt
+from cqnas_lerobot.train.config import TRAIN_CONFIG_NAME, CQNASTrainConfig
+from cqnas_lerobot.train.evaluate import evaluate
+from cqnas_lerobot.train.export import export_policy, push_policy
+from cqnas_lerobot.train.preflight import check_env, check_policy_matches_dataset, dataset_schema
+from cqnas_lerobot.train.replay import ReplayMixer, buffer_arrays, buffer_from_arrays, empty_like
+from cqnas_lerobot.train.resume import reopen_phases
+from cqnas_lerobot.train.rollout import Actor, EpisodeRecord, observe, rollout_step
+from cqnas_lerobot.train.run_log import RunLog
+from cqnas_lerobot.train.stopping import checkpoint_on_error
+
+log = logging.getLogger("cqnas-train")
+
+
+def dataset_features(data: OfflineData) -> tuple[dict, dict]:
+    """Policy input/output features of the loaded dataset, as lerobot-train derives them."""
+    inputs = {}
+    if data.states is not None:
+        inputs[OBS_STATE] = PolicyFeature(type=FeatureType.STATE, shape=tuple(data.states.shape[1:]))
+    for key, frames in data.images.items():
+        inputs[key] = PolicyFeature(type=FeatureType.VISUAL, shape=tuple(frames.shape[1:]))
+    return inputs, {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=tuple(data.actions.shape[1:]))}
+
+
+def copy_label_rule(dataset_cfg, policy_cfg) -> None:
+    """The exported policy records how its data was labelled (the same fields label lerobot-train batches)."""
+    for name in (
+        "success_from",
+        "success_threshold",
+        "reward_from",
+        "success_key",
+        "reward_key",
+        "require_demos",
+    ):
+        setattr(policy_cfg, name, getattr(dataset_cfg, name))
+    policy_cfg.success_episodes = list(dataset_cfg.success_episodes)
+
+
+class Trainer:
+    """Holds the run's state; `update()` is one gradient step, `run()` the whole offline-to-online run."""
+
+    def __init__(self, cfg: CQNASTrainConfig):
+        self.cfg = cfg
+        self.run_dir = Path(cfg.output_dir)
+        pcfg = cfg.policy
+        # As lerobot-train: accelerate picks the device (cuda:<local rank> under a multi-GPU launch), CPU when
+        # the policy asks for it; unused parameters are allowed (e.g. no demo in a batch). The policy runs its
+        # own bf16 autocast (policy.use_bf16_autocast), so accelerate's mixed precision stays off.
+        self.accelerator = Accelerator(
+            step_scheduler_with_optimizer=False,
+            kwargs_handlers=[DistributedDataParallelKwargs(find_unused_parameters=True)],
+            cpu=pcfg.device == "cpu",
+        )
+        self.is_main = self.accelerator.is_main_process
+        init_logging(
+            accelerator=self.accelerator
+        )  # INFO on the main process's console (lerobot-train's setup)
+        # The env's processors and episode rules are lerobot-eval's, whatever --env.type (lerobot_envs.py).
+        self.env_pre, self.env_post = env_processors(cfg.env, pcfg)
+        self.envs = self.eval_envs = None
+        if (schema := dataset_schema(cfg.dataset)) is not None:
+            self.check_features(*schema)  # from the metadata: refused before a frame is decoded
+        with self.accelerator.main_process_first():  # a hub dataset is downloaded once, then read by all
+            self.data = load_dataset(cfg.dataset)
+        if schema is None:
+            self.check_features(*dataset_features(self.data))
+        if not pcfg.input_features:
+            pcfg.input_features, pcfg.output_features = dataset_features(self.data)
+        copy_label_rule(cfg.dataset, pcfg)
+        self.device = self.accelerator.device
+        # The policy's processor owns normalisation (and the action margin), as under lerobot-train.
+        stats = policy_stats(self.data, action_margin=0.0)
+        if pcfg.pretrained_path:
+            self.policy = CQNASPolicy.from_pretrained(pcfg.pretrained_path, config=pcfg)
+            self.pre, self.post = make_pre_post_processors(pcfg, pretrained_path=str(pcfg.pretrained_path))
+        else:
+            self.policy = CQNASPolicy(pcfg, dataset_stats=stats)
+            self.pre, self.post = make_pre_post_processors(pcfg, dataset_stats=stats)
+        self.policy.to(self.device).train()
+        frame_shapes, _ = dataset_features(self.data)  # the replay stores env frames at the dataset's size
+        self.actor = Actor(
+            self.policy, self.pre, self.post, self.env_pre, self.env_post,
+            {k: tuple(f.shape) for k, f in frame_shapes.items()},
+        )  # fmt: skip
+        self.optimizer = pcfg.get_optimizer_preset().build(self.policy.get_optim_params())
+        self.grad_clip = pcfg.get_optimizer_preset().grad_clip_norm
+        # `model` is what the update calls: the DDP wrapper in a multi-process offline phase, else the policy.
+        self.model, self.optimizer = self.accelerator.prepare(self.policy, self.optimizer)
+        self.data_parallel = self.accelerator.num_processes > 1
+
+        offline = self.data.to_buffer(pcfg.frame_stack, pcfg.action_sequence, pcfg.horizon)
+        self.replay = ReplayMixer(offline, empty_like(offline), cfg.replay_sampling)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.state = {"update": 0, "env_step": 0, "online_episodes": 0, "online_successes": 0, "evals": []}
+        self._own_random_streams()
+
+    def _make_envs(self, n_envs: int):
+        cfg = self.cfg
+        sparse = cfg.dataset.reward_from != "column"  # the online reward is labelled as the dataset's
+        return make_online_envs(cfg.env, n_envs, cfg.async_envs, cfg.max_episode_steps, sparse)
+
+    def check_features(self, inputs: dict, outputs: dict) -> None:
+        """Dataset vs policy (its config), then vs one real reset of the evaluation env (kept for the
+        evaluations): each mismatch is refused with one line naming both shapes and the flag."""
+        cfg, t0 = self.cfg, time.perf_counter()
+        if cfg.policy.input_features:
+            check_policy_matches_dataset(cfg.policy, inputs, outputs)
+        if not self.is_main or not cfg.uses_env:  # only the main process acts in an env (if there is one)
+            return
+        make = lambda: self._make_envs(cfg.eval_n_envs)  # noqa: E731
+        see = lambda obs, tasks: observe(obs, tasks, self.env_pre)  # noqa: E731
+        self.eval_envs = check_env(cfg.env, make, see, cfg.eval_seed, inputs, outputs)
+        self.action_space = self.eval_envs.single_action_space
+        log.info("dataset, policy and env agree on keys and shapes (%.1f s)", time.perf_counter() - t0)
+
+    @functools.cached_property
+    def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return action_bounds(self.action_space, self.data.actions)
+
+    def to_frames(self, obs: dict) -> dict[str, np.ndarray]:
+        """Replay frames of env observations: what the policy sees, at the dataset's size."""
+        return self.actor.frames(self.actor.observe(obs, getattr(self.envs, "tasks", None)))
+
+    def random_actions(self, n: int) -> np.ndarray:
+        low, high = self.action_bounds
+        return self.rng.uniform(low, high, (n, len(low))).astype(np.float32)
+
+    def save_after_error(self) -> None:
+        s = self.state
+        if not self.is_main or (s["update"] == 0 and s["env_step"] == 0):
+            return
+        try:
+            path = self.save()
+        except Exception:  # noqa: BLE001 - the original error is what the user must see
+            log.exception("could not save a checkpoint after the error")
+            return
+        log.error(
+            "stopped by an error at update %d, env step %d: the state reached is saved in %s (continue it "
+            "with --resume=true)", s["update"], s["env_step"], path,
+        )  # fmt: skip
+
+    def _own_random_streams(self) -> None:
+        """Each process draws its own batches and augmentations; process 0 keeps the single-process streams
+        (and, after a resume, the checkpoint's)."""
+        if rank := self.accelerator.process_index:
+            salt = [self.cfg.seed, rank, self.state["update"]]
+            self.rng = np.random.default_rng(salt)
+            torch.manual_seed(int(np.random.SeedSequence(salt).generate_state(1)[0]))
+
+    # ------------------------------------------------------------------------------------------ one step
+    def update(self) -> dict:
+        raw = self.replay.sample(self.cfg.batch_size, self.rng)
+        batch = self.pre(raw)
+        batch[DEMO] = raw[DEMO].to(self.device)  # LeRobot's converters keep only known keys
+        loss, info = self.model(batch)  # CQNASPolicy.forward (through DDP: gradients averaged over processes)
+        self.optimizer.zero_grad(set_to_none=True)
+        self.accelerator.backward(loss)
+        if self.grad_clip:
+            self.accelerator.clip_grad_norm_(self.policy.get_optim_params(), self.grad_clip)
+        self.optimizer.step()
+        self.policy.update()  # Polyak target critic
+        self.state["update"] += 1
+        return {"loss": loss.item(), **info}
+
+    # ---------------------------------------------------------------------------------- eval & checkpoint
+    def evaluate(self, phase: str, final: bool = False) -> dict:
+        cfg = self.cfg
+        if not cfg.eval_episodes:  # offline-only run without an env: a row that says so, nothing run
+            row = {"phase": phase, "update": self.state["update"], "env_step": self.state["env_step"],
+                   "success_rate": None, "episodes": 0}  # fmt: skip
+            self.state["evals"].append(row)
+            return row
+        if self.eval_envs is None:
+            self.eval_envs = self._make_envs(cfg.eval_n_envs)
+        self.policy.eval()
+        video = self.run_dir / "videos" / f"{phase}_final.mp4" if final and cfg.video_episodes else None
+        acting = self.policy.acting_state()
+        # Its own torch RNG (the greedy tie-break draws from it): reproducible, and training's stream is kept.
+        with torch.random.fork_rng():
+            torch.manual_seed(cfg.eval_seed)
+            result = evaluate(
+                self.actor, self.eval_envs, cfg.eval_episodes, cfg.eval_seed, video, cfg.video_episodes, 30
+            )
+        self.policy.train()
+        self.policy.restore_acting_state(acting)  # the online episodes that the evaluation interrupted go on
+        row = {"phase": phase, "update": self.state["update"], "env_step": self.state["env_step"], **result}
+        self.state["evals"].append(row)
+        self.log.evals(self.state["evals"], self.state["update"])
+        return row
+
+    def save(self) -> Path:
+        s = self.state
+        tag = f"{s['update']:07d}_{s['env_step']:07d}"
+        train_state = {
+            "state": s,
+            "optimizer": self.optimizer.state_dict(),
+            "rng": ckpt.rng_state(self.rng),
+        }
+        return ckpt.save_checkpoint(
+            self.run_dir,
+            tag,
+            self.policy,
+            self.pre,
+            self.post,
+            train_state,
+            buffer_arrays(self.replay.online),
+            keep=self.cfg.keep_checkpoints,
+        )
+
+    def restore(self, checkpoint: Path) -> None:
+        from safetensors.torch import load_file
+
+        weights = load_file(checkpoint / ckpt.PRETRAINED_DIR / "model.safetensors")
+        missing, unexpected = self.policy.load_state_dict(weights, strict=False)
+        if missing or unexpected:
+            raise RuntimeError(
+                f"checkpoint {checkpoint} does not fit: missing {missing}, unexpected {unexpected}"
+            )
+        train_state, arrays = ckpt.load_training_state(checkpoint)
+        self.optimizer.load_state_dict(train_state["optimizer"])
+        ckpt.restore_rng_state(train_state["rng"], self.rng)
+        self.state = train_state["state"]
+        self.policy._updates = self.state["update"]  # the target-update schedule (hard copies every N) goes on
+        self.replay.online = buffer_from_arrays(self.replay.offline, arrays)
+        self.replay.buffers = (self.replay.offline, self.replay.online)
+        self._own_random_streams()
+
+    # ----------------------------------------------------------------------------------------- the run
+    def run(self) -> dict:
+        cfg = self.cfg
+        if self.is_main:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            with open(self.run_dir / TRAIN_CONFIG_NAME, "w") as f, draccus.config_type("json"):
+                draccus.dump(cfg, f, indent=2)
+            self.log = RunLog(
+                self.run_dir, draccus.encode(cfg), cfg.tensorboard, cfg.wandb, cfg.wandb_project
+            )
+        self.accelerator.wait_for_everyone()  # every process resumes from the same checkpoint
+        if cfg.resume:
+            self.resume()
+        self.offline_phase()
+        if self.data_parallel:
+            self.check_replicas_equal()
+            if not self.is_main:
+                return {}
+            self.model, self.data_parallel = (
+                self.policy,
+                False,
+            )  # one actor loop: plain updates, no all-reduce
+        self.online_phase()
+        return self.finish()
+
+    def resume(self) -> None:
+        """Continue from the last checkpoint (config.validate checked it exists and fits the budgets, or that
+        a fresh start was asked for): restore, reopen a finished phase whose budget grew, and cut the logs back
+        to the checkpoint so no row is repeated."""
+        last = ckpt.latest_checkpoint(self.run_dir)
+        if last is not None:
+            self.restore(last)
+        s = self.state
+        reopened = reopen_phases(s, self.cfg)
+        if self.is_main:
+            dropped = self.log.cut_back(s["update"], s["evals"])
+            if last is None:
+                log.info(
+                    "no checkpoint in %s: starting from scratch (--allow_fresh_start=true)", self.run_dir
+                )
+            else:
+                log.info(
+                    "resumed from %s at update %d, env step %d, %d online episodes%s%s",
+                    last, s["update"], s["env_step"], s["online_episodes"],
+                    f"; dropped {dropped} metrics rows logged after it" if dropped else "",
+                    f"; extending the finished {' and '.join(reopened)} phase to the new budget" if reopened else "",
+                )  # fmt: skip
+
+    def check_replicas_equal(self) -> None:
+        """After the data-parallel phase every process must hold the same weights (DDP averages the gradients
+        and starts from process 0's weights); a difference means a process trained on its own."""
+        flat = torch.cat([p.detach().flatten().double() for p in self.policy.get_optim_params()])
+        sums = self.accelerator.gather(torch.stack([flat.sum(), flat.square().sum()]).to(self.device)[None])
+        if not torch.equal(sums, sums[:1].expand_as(sums)):
+            raise RuntimeError(f"the {len(sums)} processes ended the offline phase with different weights")
+        if self.is_main:
+            log.info("offline phase: %d processes, weights identical on all", len(sums))
+
+    def _maybe(self, counter: int, phase: str, end: int) -> dict | None:
+        """Periodic evaluation (its row is returned) and checkpoint; at the phase end the final ones run
+        instead."""
+        cfg, row = self.cfg, None
+        if counter >= end:
+            return None
+        due_eval = bool(cfg.eval_freq) and counter % cfg.eval_freq == 0
+        due_save = bool(cfg.save_freq) and counter % cfg.save_freq == 0
+        if self.is_main:
+            if due_eval:
+                row = self.evaluate(phase)
+            if due_save:
+                self.save()
+        if (due_eval or due_save) and self.data_parallel:
+            self.accelerator.wait_for_everyone()  # the other processes wait for the main one's eval/save
+        return row
+
+    def _phase_done(self, phase: str) -> bool:
+        return any(e["phase"] == phase and e.get("final") for e in self.state["evals"])
+
+    @checkpoint_on_error
+    def offline_phase(self) -> None:
+        cfg, s = self.cfg, self.state
+        if not self._phase_done("offline"):
+            bar = tqdm(total=cfg.offline_steps, initial=s["update"], desc="offline", dynamic_ncols=True,
+                       disable=not self.is_main)  # fmt: skip
+            t0, n0 = time.perf_counter(), s["update"]
+            while s["update"] < cfg.offline_steps:
+                info = self.update()
+                bar.update(1)
+                if self.is_main and (s["update"] % cfg.log_freq == 0 or s["update"] == cfg.offline_steps):
+                    ups = (s["update"] - n0) / (time.perf_counter() - t0)
+                    procs = self.accelerator.num_processes  # each samples its own batch (DDP)
+                    self.log.metrics({"phase": "offline", "update": s["update"], "updates_per_s": ups,
+                                      "processes": procs, "samples_per_update": procs * 2 * cfg.batch_size,
+                                      **info}, s["update"])  # fmt: skip
+                    bar.set_postfix(loss=f"{info['loss']:.3f}", ups=f"{ups:.1f}")
+                self._maybe(s["update"], "offline", cfg.offline_steps)
+            bar.close()
+            if self.is_main:
+                row = self.evaluate("offline", final=True)
+                row["final"] = True
+                self.log.evals(s["evals"], s["update"])
+                self.save()
+                if row["episodes"]:
+                    log.info(
+                        "offline phase: success %.2f over %d episodes", row["success_rate"], row["episodes"]
+                    )
+
+    @checkpoint_on_error
+    def online_phase(self) -> None:
+        cfg, s = self.cfg, self.state
+        if cfg.online_steps == 0 or self._phase_done("online"):
+            return
+        n = cfg.n_envs
+        self.envs = self._make_envs(n)
+        # A resumed run restarts its envs (an unfinished episode is not in the checkpoint) on fresh seeds.
+        obs, _ = self.envs.reset(seed=cfg.seed + 7919 * (s["online_episodes"] + 1))
+        self.actor.reset()
+        records = [EpisodeRecord() for _ in range(n)]
+        bar = tqdm(total=cfg.online_steps, initial=s["env_step"], desc="online", dynamic_ncols=True)
+        t0, e0, due = time.perf_counter(), s["env_step"], 0.0
+        last_success = next((e["success_rate"] for e in reversed(s["evals"])), float("nan"))
+        while s["env_step"] < cfg.online_steps:
+            batch = self.actor.observe(obs, self.envs.tasks)
+            if s["env_step"] < cfg.warmup_steps:
+                actions = self.random_actions(n)
+            else:
+                actions = self.actor.act(batch, explore=True)
+            actions = np.clip(actions, *self.action_bounds)  # store what the env executes
+            # the batch the policy acted on gives the replay frames (one observe per step, not two)
+            frames = self.actor.frames(batch)
+            obs, finished, done = rollout_step(self.envs, obs, actions, records, self.to_frames, frames)
+            for _, record, success in finished:
+                self.store_episode(record, success)
+            if done.any():
+                self.actor.reset(done)
+            s["env_step"] += n
+            bar.update(n)
+            due += n * cfg.utd_ratio
+            info = None
+            while due >= 1.0:
+                info = self.update()
+                due -= 1.0
+            if info is not None and (s["update"] % cfg.log_freq == 0 or s["env_step"] >= cfg.online_steps):
+                sps = (s["env_step"] - e0) / (time.perf_counter() - t0)
+                self.log.metrics({"phase": "online", "update": s["update"], "env_step": s["env_step"],
+                                  "env_steps_per_s": sps, "online_episodes": s["online_episodes"],
+                                  "online_successes": s["online_successes"], **info}, s["update"])  # fmt: skip
+                bar.set_postfix(
+                    sps=f"{sps:.1f}", eval_success=f"{last_success:.2f}", episodes=s["online_episodes"]
+                )
+            for step in range(s["env_step"] - n + 1, s["env_step"] + 1):
+                if (row := self._maybe(step, "online", cfg.online_steps)) is not None:
+                    last_success = row["success_rate"]
+        bar.close()
+        row = self.evaluate("online", final=True)
+        row["final"] = True
+        self.log.evals(s["evals"], s["update"])
+        self.save()
+        log.info("online phase: success %.2f over %d episodes", row["success_rate"], row["episodes"])
+
+    def store_episode(self, record: EpisodeRecord, success: bool) -> None:
+        """A finished online episode joins the replay; on success it is relabelled as a demo."""
+        frames = {k: np.stack(v) for k, v in record.frames.items()}
+        images = {k: v for k, v in frames.items() if k != OBS_STATE}
+        s = self.state
+        self.replay.online.append_episode(
+            actions=np.stack(record.actions),
+            rewards=np.asarray(record.rewards, np.float32),
+            states=frames.get(OBS_STATE),
+            images=images,
+            demo=success,
+            dones=np.eye(len(record), dtype=bool)[-1] & success,
+            episode_index=100_000_000 + s["online_episodes"],
+            final_frame=record.final_frame,  # truncated episodes: bootstrap through the time limit
+        )
+        s["online_episodes"] += 1
+        s["online_successes"] += int(success)
+
+    def finish(self) -> dict:
+        cfg, s = self.cfg, self.state
+        final = {e["phase"]: e for e in s["evals"] if e.get("final")}
+        summary = {
+            "task": cfg.env.task if cfg.uses_env else None,  # offline-only without an env: none
+            "dataset": cfg.dataset.root or cfg.dataset.repo_id,
+            "episodes": int(len(self.data.episode_lengths)),
+            "demos": int(self.data.episode_success.sum()),
+            "offline_steps": cfg.offline_steps,
+            "online_steps": s["env_step"],
+            "updates": s["update"],
+            "online_episodes": s["online_episodes"],
+            "online_successes": s["online_successes"],
+            "K": cfg.policy.action_sequence,
+            "L": cfg.policy.levels,
+            "B": cfg.policy.bins,
+            "offline_success": final.get("offline", {}).get("success_rate"),
+            "final_success": (final.get("online") or final.get("offline", {})).get("success_rate"),
+            "eval_episodes": cfg.eval_episodes,
+            "eval_seed": cfg.eval_seed,
+        }
+        self.policy.eval()
+        export = export_policy(self.run_dir / "policy", self.policy, self.pre, self.post, cfg, summary)
+        summary["policy_dir"] = str(export)
+        summary["learning_curve"] = str(self.run_dir / "learning_curve.png")
+        videos = sorted((self.run_dir / "videos").glob("*.mp4")) if (self.run_dir / "videos").exists() else []
+        summary["videos"] = [str(v) for v in videos]
+        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        for envs in (self.envs, self.eval_envs):
+            if envs is not None:
+                envs.close()
+        self.log.close()
+        if cfg.policy.push_to_hub:
+            summary["hub_url"] = push_policy(export, cfg.policy.repo_id, cfg.policy.private)
+        return summary
