@@ -35,8 +35,11 @@ setup: sysdeps $(STAMP)
 demo: setup
 	$(BIN)/python -m cqnas_lerobot.demo
 
+# Two pytest workers (pytest-xdist), one per core; a test file stays on one worker (its module fixtures, e.g.
+# the experiment scripts' shared runs, are built once). TEST_WORKERS=0: one process.
+TEST_WORKERS ?= 2
 test: setup lint
-	$(BIN)/python -m pytest -q -ra
+	$(BIN)/python -m pytest -q -ra $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
