@@ -18,7 +18,7 @@ from lerobot.utils.random_utils import set_seed
 from cqnas_lerobot.cli_errors import SETUP_ERRORS, UserError, run_reporting
 from cqnas_lerobot.train.cli_args import parse_train_config
 from cqnas_lerobot.train.config import CQNASTrainConfig
-from cqnas_lerobot.train.stopping import interrupt_on_sigterm
+from cqnas_lerobot.train.stopping import sigterm_as_interrupt
 from cqnas_lerobot.train.trainer import Trainer
 
 PROG = "cqnas-train"
@@ -50,8 +50,8 @@ def main() -> None:
     register_third_party_plugins()  # `lerobot_env_*` packages register their --env.type (as in lerobot-eval)
     cfg = run_reporting(parse_train_config, PROG, SETUP_ERRORS)
     trainer = run_reporting(lambda: prepare(cfg), PROG, SETUP_ERRORS)
-    interrupt_on_sigterm()  # a scheduler's stop or `kill` saves the state reached, as Ctrl-C does
-    summary = run_reporting(trainer.run, PROG, (UserError,))
+    with sigterm_as_interrupt():  # a scheduler's stop or `kill` saves the state reached, as Ctrl-C does
+        summary = run_reporting(trainer.run, PROG, (UserError,))
     if summary:
         print(json.dumps(summary, indent=2))
 

@@ -3,8 +3,10 @@ the state reached, and `--resume=true` continues from it (not from the last peri
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import signal
+import threading
 
 
 def checkpoint_on_error(phase):
@@ -21,11 +23,20 @@ def checkpoint_on_error(phase):
     return run_phase
 
 
-def interrupt_on_sigterm() -> None:
-    """SIGTERM (a cluster scheduler's stop, `kill <pid>`, a timeout) raises KeyboardInterrupt in the main thread,
-    so it takes Ctrl-C's path: checkpoint, then exit. SIGKILL cannot be caught; checkpoints are atomic for it."""
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """Inside: SIGTERM (a cluster scheduler's stop, `kill <pid>`, a timeout) raises KeyboardInterrupt, so it
+    takes Ctrl-C's path (checkpoint, then exit); the previous handler comes back after. Only the main thread
+    can set handlers (elsewhere: unchanged). SIGKILL cannot be caught; checkpoint writes are atomic for it."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
 
     def stop(signum, _frame):
         raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
 
-    signal.signal(signal.SIGTERM, stop)
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

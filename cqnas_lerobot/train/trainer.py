@@ -257,7 +257,8 @@ class Trainer:
         self.optimizer.load_state_dict(train_state["optimizer"])
         ckpt.restore_rng_state(train_state["rng"], self.rng)
         self.state = train_state["state"]
-        self.policy._updates = self.state["update"]  # the target-update schedule (hard copies every N) goes on
+        # the target-update schedule (hard copies every N updates) goes on from here
+        self.policy._updates = self.state["update"]
         self.replay.online = buffer_from_arrays(self.replay.offline, arrays)
         self.replay.buffers = (self.replay.offline, self.replay.online)
         self._own_random_streams()
