@@ -102,18 +102,28 @@ def curves(records: list[dict], task: str) -> dict[str, tuple[np.ndarray, np.nda
 
     out = {}
     for method in dict.fromkeys(r["method"] for r in records if r["task"] == task):
-        runs = [r for r in records if r["method"] == method and r["task"] == task and r.get("curve")]
+        runs = [r for r in records if r["method"] == method and r["task"] == task]
         by_step: dict[int, list[float]] = {}
         for r in runs:
-            for e in r["curve"]:
-                step = e["env_step"] if e["phase"] == "online" else 0
-                by_step.setdefault(step, []).append(e["success_rate"])
+            for step, success in _curve_points(r):
+                by_step.setdefault(step, []).append(success)
         steps = np.array(sorted(by_step))
         if len(steps) == 0:
             continue
         est = np.array([stratified_bootstrap_ci(np.array(by_step[s]), n_boot=500) for s in steps])
         out[method] = (steps, est[:, 0], est[:, 1:].T)
     return out
+
+
+def _curve_points(record: dict) -> list[tuple[int, float]]:
+    """(online env step, success) of a run: the offline phase's last evaluation at step 0, then the online
+    ones; an offline-only method (ACT: no curve) is its one evaluation at step 0."""
+    curve = record.get("curve") or [
+        {"phase": "offline", "update": 0, "success_rate": record["final_success"]}
+    ]
+    offline = [e for e in curve if e["phase"] == "offline"]
+    points = [(0, max(offline, key=lambda e: e["update"])["success_rate"])] if offline else []
+    return points + [(e["env_step"], e["success_rate"]) for e in curve if e["phase"] == "online"]
 
 
 def report(records_by_noise: dict[str, list[dict]], records_dir: Path) -> dict:
@@ -145,8 +155,8 @@ def plot_curves(by_method: dict, path: Path, title: str) -> None:
     with common.figure(path) as (_, [ax]):
         for method, (steps, iqm, ci) in by_method.items():
             if len(steps) == 1:  # offline-only (ACT): one evaluation, drawn as a level
-                ax.axhline(iqm[0], ls="--", lw=1, label=f"{method} (offline only)")
-                ax.axhspan(ci[0, 0], ci[1, 0], alpha=0.1)
+                ax.axhline(iqm[0], ls="--", lw=1, color="0.3", label=f"{method} (offline only)")
+                ax.axhspan(ci[0, 0], ci[1, 0], color="0.3", alpha=0.1)
                 continue
             ax.plot(steps, iqm, marker="o", ms=3, label=method)
             ax.fill_between(steps, ci[0], ci[1], alpha=0.2)
