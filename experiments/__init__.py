@@ -1,1 +1,1 @@
-"""Experiment scripts (one command each); shared helpers in experiments/common.py."""
+"""Experiment scripts (one command each); shared helpers in the experiments/common package."""

@@ -76,7 +76,7 @@ def eval_export_in_lerobot_aloha(args, run: Run, run_dir: Path) -> dict:
     }  # fmt: skip
     eval_args = common.flags(options)
     log = run_dir.with_name(run_dir.name + ".log")
-    wall = common.run_tool("lerobot-eval", eval_args, log, args.inprocess)
+    wall = common.launch.run_tool("lerobot-eval", eval_args, log, args.inprocess)
     info = json.loads((run_dir / "eval_info.json").read_text())
     success = info["overall"]["pc_success"] / 100.0
     return {

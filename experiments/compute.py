@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     )  # fmt: skip
     args.act_config = ACT
     methods = common.select_methods(METHODS, args.methods)
-    common.stop_on_sigterm()
+    common.launch.stop_on_sigterm()
     bench_path = args.out / "bench.json"
     bench = json.loads(bench_path.read_text()) if bench_path.exists() else []
     done = {(b["obs"], b["method"]) for b in bench}

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import shlex
+import shutil
 import sys
 from pathlib import Path
 
@@ -111,8 +112,8 @@ def lerobot_eval(args, policy_dir: Path, overrides: dict, run_dir: Path):
         "seed": cfg.get("eval_seed", common.EVAL_SEED), "output_dir": run_dir,
     }  # fmt: skip
     eval_args = common.flags(options)
-    common.shutil.rmtree(run_dir, ignore_errors=True)
-    wall = common.run_tool(
+    shutil.rmtree(run_dir, ignore_errors=True)
+    wall = common.launch.run_tool(
         "lerobot-eval", eval_args, run_dir.with_name(run_dir.name + ".log"), args.inprocess
     )
     info = json.loads((run_dir / "eval_info.json").read_text())

@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             row[key] = sum(r[key] for r in mine) / len(mine) if mine else None
         moved.append(
             f"| {row['label']} | "
-            + " | ".join(common._fmt(row[k], 3) for k in ("td_loss_first", "td_loss_last", "q_mean_last"))
+            + " | ".join(common.fmt(row[k], 3) for k in ("td_loss_first", "td_loss_last", "q_mean_last"))
             + " |"
         )
     notes = (

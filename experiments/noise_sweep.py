@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         demos = sorted({(r["task"], r["dataset"]["success_rate"]) for r in a + b})
         gaps.append({"noise": noise, "gap": gap[0], "ci": [gap[1], gap[2]], "n": [len(a), len(b)],
                      "dataset_success": {t: s for t, s in demos}})  # fmt: skip
-    fmt = common._fmt
+    fmt = common.fmt
     gap_md = "\n".join(
         [f"| noise | IQM({cqnas.label}) - IQM({cqn.label}) [95% CI] | runs | dataset success per task |",
          "| --- | --- | --- | --- |"]

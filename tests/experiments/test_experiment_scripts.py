@@ -51,7 +51,7 @@ def nothing_runs():
         raise AssertionError(f"{tool} ran again: {' '.join(args)}")
 
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(common, "run_tool", refuse)
+        patch.setattr(common.launch, "run_tool", refuse)
         yield
 
 

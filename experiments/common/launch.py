@@ -1,0 +1,79 @@
+"""Running the console tools (cqnas-datagen, cqnas-train, lerobot-train, lerobot-eval): subprocess or in-process."""
+
+from __future__ import annotations
+
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from experiments.common.spec import ROOT
+
+ENTRY_POINTS = {  # console script -> module with main()
+    "cqnas-datagen": "cqnas_lerobot.data.generate",
+    "cqnas-train": "cqnas_lerobot.train.cli",
+    "lerobot-train": "lerobot.scripts.lerobot_train",
+    "lerobot-eval": "lerobot.scripts.lerobot_eval",
+}
+
+
+def stop_on_sigterm() -> None:
+    """SIGTERM -> SystemExit, so `finally` blocks stop the child and no tmp file is left as a result."""
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
+
+
+def run_tool(tool: str, args: list[str], log_path: Path, inprocess: bool, env: dict | None = None) -> float:
+    """Run a console script (subprocess, output to log_path) or its main() in this process; wall seconds."""
+    log_path = Path(log_path)
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    if inprocess:
+        _run_inprocess(tool, args, env or {})
+        return time.perf_counter() - t0
+    exe = Path(sys.executable).parent / tool
+    cmd = [str(exe) if exe.exists() else tool, *args]
+    full_env = {**os.environ, **(env or {})}
+    with open(log_path, "w") as log:
+        log.write(shlex.join([tool, *args]) + "\n\n")
+        log.flush()
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=full_env, cwd=ROOT)
+        try:
+            rc = proc.wait()
+        finally:
+            if proc.poll() is None:  # interrupted: stop the child too
+                proc.terminate()
+                try:
+                    proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+    if rc != 0:
+        tail = "".join(log_path.read_text().splitlines(keepends=True)[-25:])
+        raise RuntimeError(f"{tool} failed (exit {rc}); log {log_path}:\n{tail}")
+    return time.perf_counter() - t0
+
+
+def _run_inprocess(tool: str, args: list[str], env: dict) -> None:
+    import importlib
+
+    if "PYTHONPATH" in env and str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    module = importlib.import_module(ENTRY_POINTS[tool])
+    saved_argv, saved_cwd = sys.argv, os.getcwd()
+    sys.argv = [tool, *args]
+    try:
+        os.chdir(ROOT)
+        if tool == "cqnas-datagen":
+            rc = module.main(args)
+        else:
+            rc = module.main()
+    except SystemExit as e:  # argument errors exit
+        rc = e.code
+    finally:
+        sys.argv = saved_argv
+        os.chdir(saved_cwd)
+    if rc not in (None, 0):
+        raise RuntimeError(f"{tool} {shlex.join(args)} failed (exit {rc})")

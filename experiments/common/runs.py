@@ -1,0 +1,131 @@
+"""Run bookkeeping: which cells are done (their JSON is the marker), running the rest, reusing equal runs."""
+
+from __future__ import annotations
+
+import json
+import shlex
+from pathlib import Path
+
+from experiments.common.act import train_act
+from experiments.common.cqnas import cqnas_args, train_cqnas
+from experiments.common.datasets import dataset_ref
+from experiments.common.files import write_json, write_text
+from experiments.common.launch import stop_on_sigterm
+from experiments.common.spec import Run
+
+
+def run_paths(out: Path, run: Run) -> tuple[Path, Path]:
+    """(result JSON, run folder)."""
+    base = Path(out) / "runs" / run.setting / run.method.name / run.task
+    return base / f"seed{run.seed}.json", base / f"seed{run.seed}"
+
+
+def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
+    """Run every cell not done yet (its result JSON is the marker) and return all results, in order.
+
+    train_fn(args, run, run_dir) -> dict overrides the default (cqnas-train / ACT) for a script's needs.
+    """
+    stop_on_sigterm()
+    results = []
+    for i, run in enumerate(runs):
+        path, run_dir = run_paths(args.out, run)
+        kept = run_paths(args.records, run)[0] if getattr(args, "records", None) else None
+        tag = f"[{i + 1}/{len(runs)}] {run.setting} / {run.method.name} / {run.task} / seed {run.seed}"
+        if kept is not None and kept.exists() and not path.exists():
+            write_json(path, json.loads(kept.read_text()))  # finished in an earlier session
+        if path.exists():
+            results.append(json.loads(path.read_text()))
+            print(f"{tag}: done already", flush=True)
+            continue
+        reused = find_reusable(args, run, run_dir) if train_fn is None else None
+        if reused is not None:
+            record = {**reused[1], "setting": run.setting, "method": run.method.name,
+                      "label": run.method.label, "reused_from": str(reused[0])}  # fmt: skip
+            write_json(path, record)
+            results.append(record)
+            print(f"{tag}: the same run as {reused[0]}", flush=True)
+            continue
+        print(f"{tag}: running ...", flush=True)
+        fn = train_fn or (train_act if run.method.kind == "act" else train_cqnas)
+        failed = path.with_name(path.stem + ".failed.txt")
+        try:
+            record = fn(args, run, run_dir)
+        except Exception as err:  # recorded (not fatal to the other runs), retried on the next invocation
+            write_text(failed, f"{type(err).__name__}: {err}\n")
+            print(f"{tag}: FAILED ({type(err).__name__}: {str(err)[:2000]}); see {failed}", flush=True)
+            continue
+        failed.unlink(missing_ok=True)
+        cell = {"setting": run.setting, "method": run.method.name, "label": run.method.label}
+        record = {**cell, "task": run.task, "seed": run.seed, "obs": run.obs, "noise": run.noise, **record}
+        write_json(path, record)
+        if kept is not None:
+            write_json(kept, record)
+        results.append(record)
+        print(
+            f"{tag}: final success {record.get('final_success')} ({record.get('wall_s') or 0:.0f} s)",
+            flush=True,
+        )
+    return results
+
+
+def run_records(folder: Path):
+    """(path, record) of every run JSON under an experiment's <out>/runs/."""
+    for path in sorted(Path(folder).glob("runs/*/*/*/seed*.json")):
+        yield path, json.loads(path.read_text())
+
+
+def find_reusable(args, run: Run, run_dir: Path) -> tuple[Path, dict] | None:
+    """A finished cqnas-train run in a --reuse_from folder with the same training command as `run`
+    (up to --output_dir and flags that only restate a default), e.g. the main comparison's CQN-AS K=4 is
+    the backups' one_step and the noise sweep's noisy CQN-AS K=4."""
+    if not getattr(args, "reuse_from", None) or run.method.kind != "cqnas":
+        return None
+    if getattr(args, "_reuse_index", None) is None:
+        args._reuse_index = {}
+        for folder in args.reuse_from:
+            for path, record in run_records(folder):
+                tokens = shlex.split(record.get("command") or "")
+                if tokens[:1] == ["cqnas-train"] and record.get("wall_s") is not None:
+                    args._reuse_index.setdefault(_signature(tokens[1:]), (path, record))
+    tokens = cqnas_args(args, run, run_dir, dataset_ref(args, run.task, run.noise, run.obs))
+    return args._reuse_index.get(_signature(tokens))
+
+
+def _canon(value) -> str:
+    if isinstance(value, str):
+        try:
+            value = json.loads(value)
+        except json.JSONDecodeError:
+            pass
+    return json.dumps(value, sort_keys=True)
+
+
+def _signature(tokens: list[str]) -> tuple:
+    """cqnas-train flags as a sorted (key, value) tuple, without --output_dir and defaults."""
+    import dataclasses
+
+    from cqnas_lerobot.policy.configuration_cqnas import CQNASConfig
+
+    flat = {}
+    for tok in tokens:
+        key, _, value = tok.removeprefix("--").partition("=")
+        if key != "output_dir":
+            flat[key] = _canon(value)
+    base = {}
+    for f in dataclasses.fields(CQNASConfig):
+        if f.default is not dataclasses.MISSING:
+            base[f"policy.{f.name}"] = _canon(f.default)
+    config_path = json.loads(flat.get("config_path", "null"))
+    if config_path and Path(config_path).exists():
+        base.update(_flatten(json.loads(Path(config_path).read_text())))
+    return tuple(sorted((k, v) for k, v in flat.items() if base.get(k) != v))
+
+
+def _flatten(node: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in node.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[prefix + key] = _canon(value)
+    return out
