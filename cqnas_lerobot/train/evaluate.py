@@ -58,5 +58,6 @@ def evaluate(
         "length_mean": float(np.mean(lengths)),
         "episodes": n_episodes,
         "successes": successes,
+        "returns": returns,
         "lengths": lengths,
     }
