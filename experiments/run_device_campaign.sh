@@ -21,7 +21,10 @@ HARD_S=${HARD_S:-540}
 SEEDS=${SEEDS:-"0 1 2 3 4"}
 TASKS=${TASKS:-"push-v3 pick-place-v3"}
 NOISES=${NOISES:-"noisy very_noisy"}
-METHODS=${METHODS:-"cqnas_k4 cqn cqnas_k1 cqnas_k16 act"}
+# ACT is not in the default: its lerobot-train step is mostly LeRobot's per-sample data loading on the CPU
+# (2/3 of it here), so 10.3k updates do not fit in one call whatever the GPU; its cells run on the CPU
+# (experiments/campaign.py --methods act), METHODS="... act" adds them here.
+METHODS=${METHODS:-"cqnas_k4 cqn cqnas_k1 cqnas_k16"}
 DEVICE=${DEVICE:-cuda}
 OUT_DIR=${OUT_DIR:-outputs/experiments/campaign_device}
 BUDGET="--offline_steps 300 --online_steps 10000 --eval_freq 1000 --eval_episodes 20"
@@ -65,13 +68,10 @@ cell() {  # seed task noise method: one main_comparison.py cell, killed at HARD_
 export -f cell
 export START HARD_S DEADLINE_S PY OUT_DIR RECORDS BUDGET RECIPE
 mkdir -p "$OUT_DIR/cells"
-# seed-major (a stop leaves balanced seeds); ACT first within a seed: its lerobot-train is the longest cell
-for seed in $SEEDS; do for task in $TASKS; do for noise in $NOISES; do
-  for method in act $METHODS; do
-    [ "$method" = act ] && [[ " $METHODS " != *" act "* ]] && continue
-    echo "$seed $task $noise $method"
-  done
-done; done; done | awk '!seen[$0]++' | xargs -P "$JOBS" -L 1 bash -c 'cell "$@"' _
+# seed-major: a stop leaves balanced seeds
+for seed in $SEEDS; do for task in $TASKS; do for noise in $NOISES; do for method in $METHODS; do
+  echo "$seed $task $noise $method"
+done; done; done; done | xargs -P "$JOBS" -L 1 bash -c 'cell "$@"' _
 
 echo "[device campaign] $(( $(date +%s) - START )) s; records under $RECORDS"
 "$PY" experiments/campaign.py --report_only --records "$RECORDS" --noises $NOISES --tasks $TASKS \
