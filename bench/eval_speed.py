@@ -1,7 +1,8 @@
 """Evaluation cost of an exported CQN-AS policy: the same held-out episodes stepped by 1 env at a time (one
 batch-1 forward per env step) or by N envs in lockstep (one batch-N forward per step, `--eval_n_envs=N`).
-Evaluation is most of a short run's wall-clock (20 episodes x 500 steps every eval_freq), so this is what a
-larger N buys; the last columns check that the episodes are the same ones (per-episode success and return).
+Evaluation is a large part of a short run's wall-clock (20 episodes every eval_freq), so this is what a
+larger N buys or costs (a batch runs to its longest episode, the finished envs stepping idle); the last
+columns check that the episodes are the same ones (per-episode success and return).
 They are, up to the random pick among tied bins: a batch draws its tie-breaks for all envs at once
 (tests/train/test_evaluate.py breaks ties by the first bin and finds the actions equal).
 

@@ -14,7 +14,7 @@ import numpy as np
 from experiments.common import launch, spec
 from experiments.common.cli import flags, parse_overrides
 from experiments.common.datasets import Dataset, act_dataset, dataset, dataset_brief
-from experiments.common.spec import EVAL_SEED, OBSERVATIONS, ROOT, Run, eval_n_envs
+from experiments.common.spec import EVAL_SEED, OBSERVATIONS, ROOT, Run
 
 ACT_PLUGIN = "experiments.lerobot_plugin"  # --env.type=cqnas_metaworld_envstate for state-only ACT
 
@@ -54,8 +54,7 @@ def act_eval_args(args, run: Run, policy_dir: Path, out_dir: Path, episode_lengt
         extra_env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
     options = {
         "policy.path": policy_dir, "policy.device": "cpu", **env, "eval.n_episodes": args.eval_episodes,
-        "eval.batch_size": eval_n_envs(args.eval_episodes), "eval.use_async_envs": False, "seed": EVAL_SEED,
-        "output_dir": out_dir,
+        "eval.batch_size": 1, "eval.use_async_envs": False, "seed": EVAL_SEED, "output_dir": out_dir,
     }  # fmt: skip
     return flags(options), extra_env
 

@@ -11,7 +11,7 @@ from cqnas_lerobot.train.run_log import read_jsonl
 from experiments.common import launch, spec
 from experiments.common.cli import flags
 from experiments.common.datasets import Dataset, dataset, dataset_brief
-from experiments.common.spec import EVAL_SEED, OBSERVATIONS, ROOT, Run, eval_n_envs
+from experiments.common.spec import EVAL_SEED, OBSERVATIONS, ROOT, Run
 
 
 def cqnas_args(args, run: Run, run_dir: Path, data: Dataset, extra: dict | None = None) -> list[str]:
@@ -20,8 +20,8 @@ def cqnas_args(args, run: Run, run_dir: Path, data: Dataset, extra: dict | None 
     options = {
         "dataset.root": data.root, "dataset.repo_id": data.repo_id, "env.task": run.task,
         "offline_steps": args.offline_steps, "online_steps": args.online_steps, "eval_freq": args.eval_freq,
-        "eval_episodes": args.eval_episodes, "eval_n_envs": eval_n_envs(args.eval_episodes), "eval_seed": EVAL_SEED,
-        "video_episodes": 0, "save_freq": 0, "num_threads": 1, "seed": run.seed, "output_dir": run_dir,
+        "eval_episodes": args.eval_episodes, "eval_seed": EVAL_SEED, "video_episodes": 0, "save_freq": 0,
+        "num_threads": 1, "seed": run.seed, "output_dir": run_dir,
         **o.train_args, **run.method.overrides, **(extra or {}), **args.set_dict,
     }  # fmt: skip
     return [f"--config_path={ROOT / o.train_config}", *flags(options)]

@@ -12,17 +12,6 @@ EVAL_SEED = 100_000  # cqnas-train's held-out evaluation seeds (episode i: EVAL_
 # The CPU-sized CQN-AS state config on top of policies/demo_state.json (K=4, frame stack 1).
 CPU_STATE = {"policy.hidden_dim": 128, "batch_size": 64}
 CPU_PIXELS: dict = {}  # policies/drawer_open_pixels.json is CPU-sized already (hidden 128, batch 64)
-# Held-out episodes stepped in lockstep, one batched forward per step: the same episodes (seed EVAL_SEED + i)
-# and greedy actions as one env at a time up to the random pick among tied bins (tests/train/test_evaluate.py),
-# 1.7x faster evaluations on a 2-core machine (bench/eval_speed.py); MuJoCo's physics is most of the rest.
-EVAL_N_ENVS = 10
-
-
-def eval_n_envs(episodes: int) -> int:
-    """Envs per evaluation batch (cqnas-train --eval_n_envs, lerobot-eval --eval.batch_size)."""
-    return max(1, min(EVAL_N_ENVS, episodes))  # no idle envs
-
-
 KEEP_CHECKPOINTS = False  # a finished run's checkpoints/ (weights + online replay) are deleted; policy/ stays
 
 

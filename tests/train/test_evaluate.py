@@ -1,8 +1,8 @@
-"""Evaluation in lockstep batches (`--eval_n_envs=N`, what the experiment scripts use to make evaluations
-cheaper) must be the same held-out episodes as one env at a time: episode i on seed eval_seed + i, the same
-greedy actions, so the same successes, returns and lengths. The one thing batching changes is the random
-pick among tied bins (a level whose bins are all within 1e-4 draws one, and a batch draws for all its envs at
-once), so the test breaks ties by the first bin to compare the rest exactly."""
+"""Evaluation in lockstep batches (`--eval_n_envs=N`: one batched forward per step for N envs) must run the
+same held-out episodes as one env at a time: episode i on seed eval_seed + i, the same greedy actions, so
+the same successes, returns and lengths. The one thing batching changes is the random pick among tied bins
+(a level whose bins are all within 1e-4 draws one, and a batch draws for all its envs at once), so the test
+breaks ties by the first bin to compare the rest exactly."""
 
 import numpy as np
 import torch
