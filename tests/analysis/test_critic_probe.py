@@ -4,7 +4,7 @@ critic, the codec, and a plain loop for the return-to-go."""
 import numpy as np
 import pytest
 import torch
-from conftest import make_data, save_policy
+from analysis_factory import make_data, save_policy
 
 from cqnas_lerobot import batch_layout as bl
 from cqnas_lerobot.analysis.critic_probe import load_policy, probe_batch, probe_episode, probe_table

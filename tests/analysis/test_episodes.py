@@ -3,7 +3,7 @@
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import make_data
+from analysis_factory import make_data
 from dataset_factory import write_dataset
 
 from cqnas_lerobot.analysis.episodes import (

@@ -6,7 +6,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-from conftest import make_data  # noqa: E402
+from analysis_factory import make_data  # noqa: E402
 
 from cqnas_lerobot.analysis import plots  # noqa: E402
 from cqnas_lerobot.analysis.critic_probe import load_policy, probe_episode  # noqa: E402

@@ -2,7 +2,7 @@
 
 import pytest
 import torch
-from conftest import CAM, make_batch, make_config
+from policy_factory import CAM, make_batch, make_config
 from safetensors.torch import load_file
 
 from cqnas_lerobot import batch_layout as bl
