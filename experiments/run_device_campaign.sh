@@ -39,7 +39,6 @@ RECIPE="--set policy.use_dueling=false --set policy.use_distributional=false --s
   --set utd_ratio=0.5 --set policy.device=$DEVICE --act_set policy.device=$DEVICE"
 START=$(date +%s)
 mkdir -p "$OUT_DIR" "$RECORDS"
-read -r -a BUDGET_ARGS <<< "$BUDGET"
 DATASET_EPISODES=$(echo "$BUDGET" | grep -o -- '--dataset_episodes [0-9]*' | cut -d' ' -f2 || true)
 
 echo "[device campaign] datasets ..."
