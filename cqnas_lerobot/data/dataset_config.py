@@ -16,6 +16,10 @@ from cqnas_lerobot.batch_layout import ACTION, OBS_STATE, REWARD, SUCCESS
 from cqnas_lerobot.data.labels import LabelRule
 
 
+class DatasetValidationError(ValueError):
+    """A dataset does not fit the DatasetConfig; the message names the field and the fix."""
+
+
 @dataclass
 class DatasetConfig:
     """Where a LeRobot v3 dataset lives and which of its features the critic reads.

@@ -11,7 +11,6 @@ The sampler returns RAW values; the policy's processor normalises with `policy_s
 from __future__ import annotations
 
 import logging
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,17 +18,19 @@ import numpy as np
 
 from cqnas_lerobot.batch_layout import ACTION, OBS_IMAGE, OBS_IMAGES_PREFIX, OBS_STATE
 from cqnas_lerobot.data import labels
-from cqnas_lerobot.data.dataset_config import DatasetConfig
+from cqnas_lerobot.data.dataset_config import DatasetConfig, DatasetValidationError
 from cqnas_lerobot.data.partial import UNFINISHED_FIX, read_progress, unfinished_note
 from cqnas_lerobot.data.sampler import EpisodeBuffer
+from cqnas_lerobot.data.video_frames import (
+    available_memory_bytes,
+    decode_video_into,
+    estimate_cache_bytes,
+    resize_frame,
+)
 
 logger = logging.getLogger(__name__)
 
 FLOAT_DTYPES = ("float32", "float64", "float16")
-
-
-class DatasetValidationError(ValueError):
-    """A dataset does not fit the DatasetConfig; the message names the field and the fix."""
 
 
 @dataclass
@@ -114,78 +115,6 @@ def _check_finite(repo: str, key: str, arr: np.ndarray, frame_episode: np.ndarra
             f"{repo}: '{key}' has {int(bad.sum())} NaN/inf values in {len(rows)} frames (episodes "
             f"{eps[:10].tolist()}{'...' if len(eps) > 10 else ''}): drop those episodes with "
             f"DatasetConfig.episodes or clean the dataset"
-        )
-
-
-def estimate_cache_bytes(num_frames: int, image_shapes: dict[str, tuple[int, int, int]]) -> int:
-    """Bytes of the uint8 frame cache: every frame stored once per camera."""
-    return int(sum(num_frames * int(np.prod(s)) for s in image_shapes.values()))
-
-
-def _available_memory_bytes() -> int | None:
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
-
-
-def _resize(frame_hwc: np.ndarray, hw: tuple[int, int] | None) -> np.ndarray:
-    if hw is None or frame_hwc.shape[:2] == hw:
-        return frame_hwc
-    import cv2
-
-    h, w = hw
-    interp = cv2.INTER_AREA if h < frame_hwc.shape[0] else cv2.INTER_LINEAR
-    return cv2.resize(frame_hwc, (w, h), interpolation=interp)
-
-
-def _decode_video_into(
-    out: np.ndarray,
-    video_path: Path,
-    query_ts: np.ndarray,
-    rows: np.ndarray,
-    tolerance_s: float,
-    hw: tuple[int, int] | None,
-) -> None:
-    """Decode `video_path` once, front to back, writing the frame nearest each query timestamp (within
-    tolerance) to out[rows] as CHW uint8."""
-    import av
-
-    order = np.argsort(query_ts, kind="stable")
-    query_ts, rows = query_ts[order], rows[order]
-    filled = np.zeros(len(rows), bool)
-    last = query_ts[-1] + tolerance_s
-    with av.open(str(video_path)) as container:
-        stream = container.streams.video[0]
-        stream.thread_type = "AUTO"
-        container.seek(
-            max(round(query_ts[0] / stream.time_base) - 1, 0), backward=True, any_frame=False, stream=stream
-        )
-        for frame in container.decode(stream):
-            if frame.pts is None:
-                continue
-            ts = float(frame.pts * stream.time_base)
-            lo = np.searchsorted(query_ts, ts - tolerance_s, "left")
-            hi = np.searchsorted(query_ts, ts + tolerance_s, "right")
-            if hi > lo:
-                img = _resize(frame.to_ndarray(format="rgb24"), hw).transpose(2, 0, 1)
-                out[rows[lo:hi]] = img
-                filled[lo:hi] = True
-            if ts > last:
-                break
-    if not filled.all():
-        missing = query_ts[~filled]
-        raise DatasetValidationError(
-            f"{video_path}: {len(missing)} frames have no decoded video frame within {tolerance_s}s "
-            f"(first missing timestamp {missing[0]:.4f}s): the video and the parquet timestamps disagree; "
-            f"re-encode the video or raise LeRobotDataset's tolerance"
         )
 
 
@@ -312,7 +241,7 @@ def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
     num_frames = int(sum(lengths_all[e] for e in episodes))
     need = estimate_cache_bytes(num_frames, image_shapes)
     if need:
-        avail = _available_memory_bytes()
+        avail = available_memory_bytes()
         limit = cfg.max_cache_gb * 2**30
         detail = " + ".join(f"{num_frames} x {s[0]}x{s[1]}x{s[2]} ({k})" for k, s in image_shapes.items())
         if need > limit or (avail is not None and need > 0.9 * avail):
@@ -395,7 +324,7 @@ def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
                 for path, ep_pos in by_file.items():
                     rows = np.concatenate([np.arange(starts[i], ends[i]) for i in ep_pos])
                     shift = np.concatenate([np.full(ep_counts[i], from_ts[int(ep_ids[i])]) for i in ep_pos])
-                    _decode_video_into(out, path, timestamps[rows] + shift, rows, tolerance_s, hw)
+                    decode_video_into(out, path, timestamps[rows] + shift, rows, tolerance_s, hw)
             else:  # PNG images stored in the parquet files
                 import io
 
@@ -408,7 +337,7 @@ def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
                         if item.get("bytes")
                         else Image.open(item["path"])
                     )
-                    out[i] = _resize(np.asarray(img.convert("RGB")), hw).transpose(2, 0, 1)
+                    out[i] = resize_frame(np.asarray(img.convert("RGB")), hw).transpose(2, 0, 1)
             images[cam] = out
 
     tasks = list(meta.tasks.index) if meta.tasks is not None else []

@@ -106,10 +106,14 @@ class OnlineEnvs:
         mode = getattr(inner, "metadata", {}).get("autoreset_mode")
         return AutoresetMode(mode) if mode is not None else AutoresetMode.NEXT_STEP
 
-    def reset(self, seed=None):
+    def reset(self, seed=None, options: dict | None = None):
+        """As a gymnasium VectorEnv's: `options={"reset_mask": mask}` with `seed=[...]` (one per env) starts
+        new episodes on the masked envs only, the others go on."""
         # NEW_ROLLOUT_OPTION thaws LeRobot's FreezeAfterEpisodeEnd (its async envs), as lerobot-eval does.
-        obs, info = self.envs.reset(seed=seed, options={NEW_ROLLOUT_OPTION: True})
-        self.steps[:] = 0
+        options = {**(options or {}), NEW_ROLLOUT_OPTION: True}
+        mask = options.get("reset_mask")
+        obs, info = self.envs.reset(seed=seed, options=options)
+        self.steps[slice(None) if mask is None else mask] = 0
         self.autoreset_mode = self._mode()
         return obs, info
 

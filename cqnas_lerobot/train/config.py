@@ -48,9 +48,11 @@ class CQNASTrainConfig:
     n_envs / async_envs: parallel online envs (gymnasium AsyncVectorEnv when async and n_envs > 1).
     warmup_steps: uniformly random online actions before the policy acts (0: the paper with demos).
     eval_freq: evaluate every this many updates offline / env steps online (0: only at phase ends).
-    eval_episodes: episodes per evaluation; eval_n_envs: envs stepping them in parallel. 0 (with
-        --online_steps=0): an offline-only run that needs no env at all (no evaluation, no env check), for a
-        dataset whose environment cqnas-train cannot run; evaluate the export elsewhere (lerobot-eval).
+    eval_episodes: episodes per evaluation; eval_n_envs: envs stepping them at once, one batched forward
+        per step (an env whose episode ends takes the next one; 3-5 about halve a 20-episode evaluation).
+        eval_episodes 0 (with --online_steps=0): an offline-only run that needs no env at all (no evaluation,
+        no env check), for a dataset whose environment cqnas-train cannot run; evaluate the export elsewhere
+        (lerobot-eval).
     max_episode_steps: end online and evaluation episodes after this many steps (0: the env's own limit,
         the one lerobot-eval runs to; LeRobot's metaworld env runs 500).
     video_episodes: evaluation episodes written to an mp4 at each phase end (0: none).

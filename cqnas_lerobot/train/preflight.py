@@ -16,7 +16,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 
 from cqnas_lerobot.batch_layout import ACTION, OBS_STATE, is_image_key
 from cqnas_lerobot.data.dataset_config import DatasetConfig
-from cqnas_lerobot.data.loader import resolve_camera_key
+from cqnas_lerobot.data.loader import OfflineData, resolve_camera_key
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +51,16 @@ def dataset_schema(cfg: DatasetConfig) -> tuple[dict[str, PolicyFeature], dict[s
     except Exception:  # noqa: BLE001 - the loader reports a broken or mismatched dataset itself
         return None
     return inputs, outputs
+
+
+def dataset_features(data: OfflineData) -> tuple[dict, dict]:
+    """Policy input/output features of the loaded dataset, as lerobot-train derives them."""
+    inputs = {}
+    if data.states is not None:
+        inputs[OBS_STATE] = PolicyFeature(type=FeatureType.STATE, shape=tuple(data.states.shape[1:]))
+    for key, frames in data.images.items():
+        inputs[key] = PolicyFeature(type=FeatureType.VISUAL, shape=tuple(frames.shape[1:]))
+    return inputs, {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=tuple(data.actions.shape[1:]))}
 
 
 def _shapes(features: dict[str, PolicyFeature]) -> str:

@@ -17,7 +17,7 @@ from lerobot.processor import PolicyProcessorPipeline
 from lerobot.utils.constants import ACTION
 
 from cqnas_lerobot.batch_layout import OBS_STATE, is_image_key
-from cqnas_lerobot.data.loader import _resize  # the loader's resize: online frames match the dataset's
+from cqnas_lerobot.data.video_frames import resize_frame  # the loader's: online frames match the dataset's
 from cqnas_lerobot.envs.lerobot_envs import step_success
 
 
@@ -89,7 +89,7 @@ class Actor:
                 out[key] = value.numpy().astype(np.float32)
                 continue
             frames = (value * 255).round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()
-            out[key] = np.stack([_resize(f, tuple(shape[-2:])).transpose(2, 0, 1) for f in frames])
+            out[key] = np.stack([resize_frame(f, tuple(shape[-2:])).transpose(2, 0, 1) for f in frames])
         return out
 
     def reset(self, done: np.ndarray | None = None) -> None:

@@ -17,6 +17,7 @@ from experiments.common.datasets import Dataset, act_dataset, dataset, dataset_b
 from experiments.common.spec import EVAL_SEED, OBSERVATIONS, ROOT, Run
 
 ACT_PLUGIN = "experiments.lerobot_plugin"  # --env.type=cqnas_metaworld_envstate for state-only ACT
+ACT_SAVE_FREQ = 500  # lerobot-train checkpoints: an interrupted ACT run goes on from the last one
 
 
 def act_train_args(args, run: Run, data: Dataset, out_dir: Path, act: dict, steps: int, batch: int) -> list:
@@ -29,7 +30,7 @@ def act_train_args(args, run: Run, data: Dataset, out_dir: Path, act: dict, step
         "steps": steps,
         "batch_size": batch,
         "num_workers": 0,
-        "save_freq": steps,
+        "save_freq": min(steps, ACT_SAVE_FREQ),
         "log_freq": max(1, min(50, steps)),
         "env_eval_freq": 0,
         "output_dir": out_dir,
@@ -61,23 +62,34 @@ def act_eval_args(args, run: Run, policy_dir: Path, out_dir: Path, episode_lengt
 
 def train_act(args, run: Run, run_dir: Path) -> dict:
     """Behaviour cloning with LeRobot's ACT: lerobot-train on the same dataset for as many updates as
-    CQN-AS makes (offline_steps + online_steps) at the same samples per update (2 x batch_size: CQN-AS
-    samples batch_size from all data + batch_size demos), then lerobot-eval on the same held-out seeds."""
+    CQN-AS makes (offline_steps + online_steps x utd_ratio) at the same samples per update (2 x batch_size:
+    CQN-AS samples batch_size from all data + batch_size demos), then lerobot-eval on the same held-out
+    seeds."""
     act_set = parse_overrides(getattr(args, "act_overrides", []))
     act = {**getattr(args, "act_config", {}), **act_set}
-    steps = max(1, args.offline_steps + args.online_steps)
+    steps = cqnas_updates(args, run)
     batch = int(act_set.get("batch_size", 2 * int(_train_option(args, run, "batch_size"))))
     act.pop("batch_size", None)
     episode_length = int(_train_option(args, run, "env.episode_length"))
     data = act_dataset(dataset(args, run.task, run.noise, run.obs), run.obs)
     train_dir, eval_dir = run_dir / "train", run_dir / "eval"
     train_args = act_train_args(args, run, data, train_dir, act, steps, batch)
-    policy_dir = train_dir / "checkpoints" / "last" / "pretrained_model"
+    last = train_dir / "checkpoints" / "last"
+    policy_dir = last / "pretrained_model"
     inproc = args.inprocess
     train_wall = eval_wall = None
-    if not (policy_dir / "model.safetensors").exists():
-        shutil.rmtree(run_dir, ignore_errors=True)
-        train_wall = launch.run_tool("lerobot-train", train_args, run_dir / "train.log", inproc)
+    reached = _checkpoint_step(last)
+    if reached is None or reached < steps:
+        if reached is not None and (last / "training_state").is_dir():  # interrupted: lerobot-train --resume
+            resume = [f"--config_path={policy_dir / 'train_config.json'}", "--resume=true"]
+            wall = launch.run_tool("lerobot-train", resume, run_dir / f"train_resume_{reached}.log", inproc)
+        else:
+            shutil.rmtree(run_dir, ignore_errors=True)
+            wall = launch.run_tool("lerobot-train", train_args, run_dir / "train.log", inproc)
+        walls = run_dir / "train_wall_s.txt"  # one line per launch: the run's cost over all of them
+        with open(walls, "a") as f:
+            f.write(f"{wall:.1f}\n")
+    train_wall = _act_train_wall(run_dir)
     eval_args, eval_env = act_eval_args(args, run, policy_dir, eval_dir, episode_length)
     if not (eval_dir / "eval_info.json").exists():
         shutil.rmtree(eval_dir, ignore_errors=True)
@@ -85,7 +97,7 @@ def train_act(args, run: Run, run_dir: Path) -> dict:
     info = json.loads((eval_dir / "eval_info.json").read_text())
     successes = [bool(s) for task in info.get("per_task", []) for s in task["metrics"].get("successes", [])]
     success = info["overall"]["pc_success"] / 100.0
-    updt = _act_update_seconds(run_dir / "train.log")  # in-process (no log): the training wall-clock
+    updt = _act_update_seconds(run_dir)  # in-process (no log): the training wall-clock
     updt = updt or (train_wall / steps if train_wall else None)
     if not spec.KEEP_CHECKPOINTS:
         shutil.rmtree(train_dir / "checkpoints" / "last" / "training_state", ignore_errors=True)
@@ -110,6 +122,19 @@ def train_act(args, run: Run, run_dir: Path) -> dict:
     }  # fmt: skip
 
 
+def cqnas_updates(args, run: Run) -> int:
+    """The updates a cqnas-train run of this budget makes: every offline step, utd_ratio per env step."""
+    from dataclasses import fields
+
+    from cqnas_lerobot.train.config import CQNASTrainConfig
+
+    try:
+        utd = float(_train_option(args, run, "utd_ratio"))
+    except KeyError:  # not in the config file: cqnas-train's default
+        utd = next(f.default for f in fields(CQNASTrainConfig) if f.name == "utd_ratio")
+    return max(1, args.offline_steps + int(args.online_steps * utd + 1e-9))  # the online loop's count
+
+
 def _train_option(args, run: Run, key: str):
     """A cqnas-train option as a run would see it: --set, else the CPU size, else the config file."""
     o = OBSERVATIONS[run.obs]
@@ -123,11 +148,24 @@ def _train_option(args, run: Run, key: str):
     return cfg
 
 
-def _act_update_seconds(log_path: Path) -> float | None:
+def _checkpoint_step(last: Path) -> int | None:
+    """The update lerobot-train's last checkpoint was saved at (checkpoints/last -> 005300), None if none."""
+    return int(last.resolve().name) if last.exists() else None
+
+
+def _train_logs(run_dir: Path) -> list[Path]:
+    return sorted(Path(run_dir).glob("train*.log"))  # train.log, then train_resume_<step>.log per resume
+
+
+def _act_train_wall(run_dir: Path) -> float | None:
+    """lerobot-train's wall seconds summed over its launches (train_wall_s.txt), None if it never ran here."""
+    walls = Path(run_dir) / "train_wall_s.txt"
+    return sum(map(float, walls.read_text().split())) if walls.exists() else None
+
+
+def _act_update_seconds(run_dir: Path) -> float | None:
     """Mean update + data seconds from lerobot-train's log lines (`updt_s:... data_s:...`)."""
-    if not Path(log_path).exists():
-        return None
-    text = Path(log_path).read_text()
+    text = "".join(log.read_text() for log in _train_logs(run_dir))
     updt = [float(x) for x in re.findall(r"updt_s:([0-9.]+)", text)]
     data = [float(x) for x in re.findall(r"data_s:([0-9.]+)", text)]
     if not updt:

@@ -14,7 +14,7 @@ def evaluate_exported(
 ) -> dict:
     """Greedy evaluation of an exported CQN-AS policy with config overrides (e.g. execution mode), on the
     env and held-out seeds its run was evaluated on (cqnas_lerobot.train.evaluate, as lerobot-eval does), with
-    n_envs stepped in lockstep."""
+    n_envs at once (an env whose episode ends takes the next pending one)."""
     import torch
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.factory import make_pre_post_processors

@@ -3,6 +3,7 @@ dataset, 5 offline updates, 10 online steps, one 20-step evaluation episode, tin
 (--inprocess: no interpreter start-up per run) except the backups test, which covers the subprocess path."""
 
 import json
+import shutil
 import sys
 from contextlib import contextmanager
 from pathlib import Path
@@ -20,6 +21,8 @@ TINY_CQNAS = ["--set", "policy.hidden_dim=32", "--set", "batch_size=16", "--set"
               "--set", "log_freq=5"]  # fmt: skip
 TINY_ACT = ["--act_set", "policy.dim_model=32", "--act_set", "policy.dim_feedforward=64", "--act_set",
             "policy.n_encoder_layers=1", "--act_set", "policy.n_vae_encoder_layers=1"]  # fmt: skip
+
+HALF_UTD = ["--set", "utd_ratio=0.5"]  # the state recipe's: one update every second env step
 
 
 def tiny(out: Path, cache: Path, *extra: str, inprocess: bool = True) -> list[str]:
@@ -63,7 +66,9 @@ def cache(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def main_out(tmp_path_factory, cache) -> Path:
     out = tmp_path_factory.mktemp("main_comparison")
-    argv = tiny(out, cache, "--pixel_tasks", "none", "--methods", "cqnas_k16", "cqn", "act", *TINY_ACT)
+    argv = tiny(
+        out, cache, "--pixel_tasks", "none", "--methods", "cqnas_k16", "cqn", "act", *HALF_UTD, *TINY_ACT
+    )
     main_comparison.main(argv)
     return out
 
@@ -72,9 +77,10 @@ def test_main_comparison_and_resume(main_out, cache):
     results = check_outputs(main_out, "main_comparison", 3)
     by_method = {r["method"]: r for r in results["runs"]}
     assert by_method["cqnas_k16"]["K"] == 16 and by_method["cqn"]["K"] == 1
-    assert by_method["cqnas_k16"]["updates"] == 5 + 10 and by_method["cqnas_k16"]["env_steps"] == 10
-    act = by_method["act"]
-    assert act["updates"] == 15 and act["batch_size"] == 32 and "lerobot-eval" in act["command"]
+    assert by_method["cqnas_k16"]["updates"] == 5 + 10 // 2 and by_method["cqnas_k16"]["env_steps"] == 10
+    act = by_method["act"]  # as many updates as the critics (offline + utd_ratio x online), same samples
+    assert act["updates"] == by_method["cqn"]["updates"] == 10
+    assert act["batch_size"] == 32 and "lerobot-eval" in act["command"]
     assert "cqnas_metaworld_envstate" in act["command"]  # state-only ACT through the plugin env
     assert len(act["final_successes"]) == 1
     assert not (Path(by_method["cqn"]["run_dir"]) / "checkpoints").exists()  # policy/ only
@@ -84,9 +90,33 @@ def test_main_comparison_and_resume(main_out, cache):
     stamps = [p.stat().st_mtime_ns for p in jsons]
     with nothing_runs():
         main_comparison.main(
-            tiny(main_out, cache, "--pixel_tasks", "none", "--methods", "cqnas_k16", "cqn", "act")
+            tiny(main_out, cache, "--pixel_tasks", "none", "--methods", "cqnas_k16", "cqn", "act", *HALF_UTD)
         )
     assert [p.stat().st_mtime_ns for p in jsons] == stamps
+
+
+def test_interrupted_act_run_goes_on_from_its_last_checkpoint(cache, tmp_path, monkeypatch):
+    """An ACT run stopped between lerobot-train checkpoints (a session ending) is resumed by the next
+    launch with lerobot-train --resume, not trained again from scratch."""
+    monkeypatch.setattr(common.act, "ACT_SAVE_FREQ", 5)
+    argv = tiny(tmp_path, cache, "--pixel_tasks", "none", "--methods", "act", *TINY_ACT)  # 5 + 10 updates
+    main_comparison.main(argv)
+    run_dir = tmp_path / "runs/state/act" / TASK / "seed0"
+    checkpoints = run_dir / "train" / "checkpoints"
+    assert sorted(p.name for p in checkpoints.iterdir()) == ["000005", "000010", "000015", "last"]
+    # as if stopped after the 10-update checkpoint: the last one and the run's record never written
+    shutil.rmtree(checkpoints / "000015")
+    (checkpoints / "last").unlink()
+    (checkpoints / "last").symlink_to("000010")
+    (tmp_path / "runs/state/act" / TASK / "seed0.json").unlink()
+    shutil.rmtree(run_dir / "eval")
+    first = (checkpoints / "000005" / "pretrained_model" / "model.safetensors").stat().st_mtime_ns
+    main_comparison.main(argv)
+    assert (checkpoints / "last").resolve().name == "000015"
+    assert (checkpoints / "000005" / "pretrained_model" / "model.safetensors").stat().st_mtime_ns == first
+    assert len((run_dir / "train_wall_s.txt").read_text().split()) == 2  # two launches, one run
+    record = json.loads((tmp_path / "runs/state/act" / TASK / "seed0.json").read_text())
+    assert record["updates"] == 15 and record["train_wall_s"] > 0
 
 
 def test_execution_modes_of_main_policies(main_out, cache, tmp_path):
