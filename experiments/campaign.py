@@ -77,6 +77,11 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 # ----------------------------------------------------------------------------------------------- report
+def _label(records: list[dict], method: str) -> str:
+    """What a method is called in tables and plots (its runs' label, e.g. "CQN-AS K=4")."""
+    return next((r["label"] for r in records if r["method"] == method and r.get("label")), method)
+
+
 def _scores(records: list[dict], method: str, task: str) -> np.ndarray:
     return np.array([r["final_success"] for r in records if r["method"] == method and r["task"] == task])
 
@@ -139,9 +144,10 @@ def report(records_by_noise: dict[str, list[dict]], records_dir: Path) -> dict:
                       "| --- | --- | --- | --- | --- |"]  # fmt: skip
             for c in comps:
                 d, p = c["iqm_diff"], c["p_improve"]
-                lines.append(f"| {c['a']} | {c['b']} | {c['n'][0]} + {c['n'][1]} | {d[0]:+.2f} [{d[1]:+.2f}, "
+                lines.append(f"| {_label(mine, c['a'])} | {_label(mine, c['b'])} | {c['n'][0]} + {c['n'][1]} | {d[0]:+.2f} [{d[1]:+.2f}, "
                              f"{d[2]:+.2f}] | {p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}] |")  # fmt: skip
-            plot_curves(curves(mine, task), records_dir / f"curves_{noise}_{task}.png", f"{task}, {noise}")
+            labelled = {_label(mine, m): c for m, c in curves(mine, task).items()}
+            plot_curves(labelled, records_dir / f"curves_{noise}_{task}.png", f"{task}, {noise}")
             lines += ["", f"![curves](curves_{noise}_{task}.png)", ""]
         plot_profiles(records, records_dir / f"profiles_{noise}.png", noise)
         lines += [f"![profiles](profiles_{noise}.png)", ""]
@@ -177,7 +183,7 @@ def plot_profiles(records: list[dict], path: Path, noise: str) -> None:
         per_task = [_scores(records, method, t) for t in tasks]
         n = min(len(s) for s in per_task)
         if n:
-            scores[method] = np.stack([s[:n] for s in per_task])
+            scores[_label(records, method)] = np.stack([s[:n] for s in per_task])
     if not scores:
         return
     taus = np.linspace(0, 1, 21)

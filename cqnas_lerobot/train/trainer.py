@@ -1,5 +1,6 @@
 """The offline-to-online run of cqnas-train: one `Trainer` holds its state; `update()` is one gradient step,
-`run()` the whole run (offline phase, online phase, export).
+`run()` the whole run (offline phase, online phase, export). The online phase's loop (acting, storing and
+relabelling episodes) is in online_phase.py, a mixin of Trainer.
 
 Data path: LeRobot dataset -> EpisodeBuffer (+ online EpisodeBuffer) -> ReplayMixer (256 all + 256 demo)
 -> preprocessor (normalise) -> CQNASPolicy.forward -> AdamW -> policy.update() (target critic).
