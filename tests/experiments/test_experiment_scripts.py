@@ -121,14 +121,14 @@ def test_interrupted_act_run_goes_on_from_its_last_checkpoint(cache, tmp_path, m
 
 def test_execution_modes_of_main_policies(main_out, cache, tmp_path):
     out = tmp_path / "modes"
-    execution_modes.main(tiny(out, cache, "--cqnas_k", "16", "--reuse_from", str(main_out)))
+    execution_modes.main(tiny(out, cache, "--cqnas_k", "16", "--reuse_from", str(main_out), *HALF_UTD))
     results = check_outputs(out, "execution_modes", 1 + len(execution_modes.MODES))
     settings = [r["setting"] for r in results["runs"]]
     assert settings == [execution_modes.TRAINED, *execution_modes.MODES]
     assert "cqnas_k16" in results["runs"][0]["reused_from"]  # trained once, by the main comparison
     # the same policy through lerobot-eval --policy.execution=... overrides
     out2 = tmp_path / "modes_lerobot_eval"
-    execution_modes.main(tiny(out2, cache, "--cqnas_k", "16", "--reuse_from", str(main_out),
+    execution_modes.main(tiny(out2, cache, "--cqnas_k", "16", "--reuse_from", str(main_out), *HALF_UTD,
                               "--modes", "open_loop", "--lerobot_eval"))  # fmt: skip
     run = check_outputs(out2, "execution_modes", 2)["runs"][1]
     assert "--policy.execution=open_loop" in run["command"]
@@ -136,7 +136,9 @@ def test_execution_modes_of_main_policies(main_out, cache, tmp_path):
 
 def test_noise_sweep_reusing_main_runs(main_out, cache, tmp_path):
     out = tmp_path / "noise"
-    argv = tiny(out, cache, "--noises", "clean", "noisy", "--cqnas_k", "16", "--reuse_from", str(main_out))
+    argv = tiny(
+        out, cache, "--noises", "clean", "noisy", "--cqnas_k", "16", "--reuse_from", str(main_out), *HALF_UTD
+    )  # the main runs' budget: the same command, so they are reused
     noise_sweep.main(argv)
     results = check_outputs(out, "noise_sweep", 4)
     assert [g["noise"] for g in results["gaps"]] == ["clean", "noisy"]
