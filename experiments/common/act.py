@@ -77,7 +77,7 @@ def train_act(args, run: Run, run_dir: Path) -> dict:
     last = train_dir / "checkpoints" / "last"
     policy_dir = last / "pretrained_model"
     inproc = args.inprocess
-    train_wall = eval_wall = None
+    eval_wall = None
     reached = _checkpoint_step(last)
     if reached is None or reached < steps:
         if reached is not None and (last / "training_state").is_dir():  # interrupted: lerobot-train --resume
