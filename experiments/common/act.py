@@ -18,6 +18,8 @@ from experiments.common.spec import EVAL_SEED, OBSERVATIONS, ROOT, Run
 
 ACT_PLUGIN = "experiments.lerobot_plugin"  # --env.type=cqnas_metaworld_envstate for state-only ACT
 ACT_SAVE_FREQ = 500  # lerobot-train checkpoints: an interrupted ACT run goes on from the last one
+# lerobot-train plugin: the dataset's numeric columns held in memory, the same items ~3x faster per ACT update
+ACT_DATA_PLUGIN = {"dataset.discover_packages_path": "experiments.lerobot_memory_columns"}
 
 
 def act_train_args(args, run: Run, data: Dataset, out_dir: Path, act: dict, steps: int, batch: int) -> list:
@@ -36,6 +38,7 @@ def act_train_args(args, run: Run, data: Dataset, out_dir: Path, act: dict, step
         "output_dir": out_dir,
         "seed": run.seed,
         "wandb.enable": False,
+        **ACT_DATA_PLUGIN,
         **act,
     }  # num_workers 0: one core; --act_set num_workers=1 loads batches in a second process
     episodes = data.successful_episodes
@@ -45,6 +48,11 @@ def act_train_args(args, run: Run, data: Dataset, out_dir: Path, act: dict, step
     return out
 
 
+def _plugin_env() -> dict:
+    """PYTHONPATH with the project root, so lerobot-train / lerobot-eval can import the experiments' plugins."""
+    return {"PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+
+
 def act_eval_args(args, run: Run, policy_dir: Path, out_dir: Path, episode_length: int) -> tuple[list, dict]:
     o = OBSERVATIONS[run.obs]
     env = {"env.type": o.eval_env_type, "env.task": run.task, "env.episode_length": episode_length}
@@ -52,7 +60,7 @@ def act_eval_args(args, run: Run, policy_dir: Path, out_dir: Path, episode_lengt
     extra_env = {}
     if run.obs == "state":  # the plugin env copies the state into observation.environment_state
         env = {"env.discover_packages_path": ACT_PLUGIN, **env, "env.type": "cqnas_metaworld_envstate"}
-        extra_env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
+        extra_env.update(_plugin_env())
     options = {
         "policy.path": policy_dir, "policy.device": "cpu", **env, "eval.n_episodes": args.eval_episodes,
         "eval.batch_size": 1, "eval.use_async_envs": False, "seed": EVAL_SEED, "output_dir": out_dir,
@@ -81,11 +89,18 @@ def train_act(args, run: Run, run_dir: Path) -> dict:
     reached = _checkpoint_step(last)
     if reached is None or reached < steps:
         if reached is not None and (last / "training_state").is_dir():  # interrupted: lerobot-train --resume
-            resume = [f"--config_path={policy_dir / 'train_config.json'}", "--resume=true"]
-            wall = launch.run_tool("lerobot-train", resume, run_dir / f"train_resume_{reached}.log", inproc)
+            resume = [
+                f"--config_path={policy_dir / 'train_config.json'}",
+                "--resume=true",
+                *flags(ACT_DATA_PLUGIN),
+            ]
+            log = run_dir / f"train_resume_{reached}.log"
+            wall = launch.run_tool("lerobot-train", resume, log, inproc, env=_plugin_env())
         else:
             shutil.rmtree(run_dir, ignore_errors=True)
-            wall = launch.run_tool("lerobot-train", train_args, run_dir / "train.log", inproc)
+            wall = launch.run_tool(
+                "lerobot-train", train_args, run_dir / "train.log", inproc, env=_plugin_env()
+            )
         walls = run_dir / "train_wall_s.txt"  # one line per launch: the run's cost over all of them
         with open(walls, "a") as f:
             f.write(f"{wall:.1f}\n")
@@ -113,7 +128,7 @@ def train_act(args, run: Run, run_dir: Path) -> dict:
         "wall_s": None if train_wall is None else train_wall + (eval_wall or 0.0),
         "train_wall_s": train_wall,
         "eval_wall_s": eval_wall,
-        "command": shlex.join(["lerobot-train", *train_args]) + "  &&  "
+        "command": "PYTHONPATH=. " + shlex.join(["lerobot-train", *train_args]) + "  &&  "
         + (env_prefix + " " if env_prefix else "") + shlex.join(["lerobot-eval", *eval_args]),
         "run_dir": str(run_dir),
         "policy_dir": str(policy_dir),

@@ -82,6 +82,7 @@ def test_main_comparison_and_resume(main_out, cache):
     assert act["updates"] == by_method["cqn"]["updates"] == 10
     assert act["batch_size"] == 32 and "lerobot-eval" in act["command"]
     assert "cqnas_metaworld_envstate" in act["command"]  # state-only ACT through the plugin env
+    assert "--dataset.discover_packages_path=experiments.lerobot_memory_columns" in act["command"]
     assert len(act["final_successes"]) == 1
     assert not (Path(by_method["cqn"]["run_dir"]) / "checkpoints").exists()  # policy/ only
     assert (Path(by_method["cqn"]["policy_dir"]) / "model.safetensors").is_file()
@@ -97,9 +98,10 @@ def test_main_comparison_and_resume(main_out, cache):
 
 def test_interrupted_act_run_goes_on_from_its_last_checkpoint(cache, tmp_path, monkeypatch):
     """An ACT run stopped between lerobot-train checkpoints (a session ending) is resumed by the next
-    launch with lerobot-train --resume, not trained again from scratch."""
+    launch with lerobot-train --resume, not trained again from scratch. As subprocesses, the way the
+    campaign runs them: both launches load the dataset plugin from the project root."""
     monkeypatch.setattr(common.act, "ACT_SAVE_FREQ", 5)
-    argv = tiny(tmp_path, cache, "--pixel_tasks", "none", "--methods", "act", *TINY_ACT)  # 5 + 10 updates
+    argv = tiny(tmp_path, cache, "--pixel_tasks", "none", "--methods", "act", *TINY_ACT, inprocess=False)
     main_comparison.main(argv)
     run_dir = tmp_path / "runs/state/act" / TASK / "seed0"
     checkpoints = run_dir / "train" / "checkpoints"
@@ -115,6 +117,9 @@ def test_interrupted_act_run_goes_on_from_its_last_checkpoint(cache, tmp_path, m
     assert (checkpoints / "last").resolve().name == "000015"
     assert (checkpoints / "000005" / "pretrained_model" / "model.safetensors").stat().st_mtime_ns == first
     assert len((run_dir / "train_wall_s.txt").read_text().split()) == 2  # two launches, one run
+    plugin_line = "experiments.lerobot_memory_columns: LeRobot's dataset reader answers numeric queries"
+    assert plugin_line in (run_dir / "train.log").read_text()
+    assert plugin_line in (run_dir / "train_resume_10.log").read_text()
     record = json.loads((tmp_path / "runs/state/act" / TASK / "seed0.json").read_text())
     assert record["updates"] == 15 and record["train_wall_s"] > 0
 
