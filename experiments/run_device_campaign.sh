@@ -21,9 +21,9 @@ HARD_S=${HARD_S:-540}
 SEEDS=${SEEDS:-"0 1 2 3 4"}
 TASKS=${TASKS:-"push-v3 pick-place-v3"}
 NOISES=${NOISES:-"noisy very_noisy"}
-# ACT is not in the default: its lerobot-train step is mostly LeRobot's per-sample data loading on the CPU
-# (2/3 of it here), so 10.3k updates do not fit in one call whatever the GPU; its cells run on the CPU
-# (experiments/campaign.py --methods act), METHODS="... act" adds them here.
+# ACT is not in the default: even with experiments/lerobot_memory_columns its lerobot-train step keeps 0.19 s
+# of LeRobot's per-item loading on the CPU, so its 5300 updates (17 min) do not fit in one call whatever the
+# GPU; its cells run on the CPU (experiments/campaign.py --methods act), METHODS="... act" adds them here.
 METHODS=${METHODS:-"cqnas_k4 cqn cqnas_k1 cqnas_k16"}
 DEVICE=${DEVICE:-cuda}
 OUT_DIR=${OUT_DIR:-outputs/experiments/campaign_device}
