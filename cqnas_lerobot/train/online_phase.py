@@ -33,7 +33,10 @@ class OnlinePhase:
         self.actor.reset()
         records = [EpisodeRecord() for _ in range(n)]
         bar = tqdm(total=cfg.online_steps, initial=s["env_step"], desc="online", dynamic_ncols=True)
-        t0, e0, due = time.perf_counter(), s["env_step"], 0.0
+        t0, e0 = time.perf_counter(), s["env_step"]
+        # updates owed are a function of the env step, not a running fraction: a resumed run (whose
+        # checkpoint holds no fraction) makes the same total, offline + int(env_step x utd_ratio)
+        base = s["update"] - owed_updates(s["env_step"], cfg.utd_ratio)
         last_success = next((e["success_rate"] for e in reversed(s["evals"])), float("nan"))
         while s["env_step"] < cfg.online_steps:
             batch = self.actor.observe(obs, self.envs.tasks)
@@ -51,11 +54,9 @@ class OnlinePhase:
                 self.actor.reset(done)
             s["env_step"] += n
             bar.update(n)
-            due += n * cfg.utd_ratio
             info = None
-            while due >= 1.0:
+            while s["update"] < base + owed_updates(s["env_step"], cfg.utd_ratio):
                 info = self.update()
-                due -= 1.0
             if info is not None and (s["update"] % cfg.log_freq == 0 or s["env_step"] >= cfg.online_steps):
                 sps = (s["env_step"] - e0) / (time.perf_counter() - t0)
                 self.log.metrics({"phase": "online", "update": s["update"], "env_step": s["env_step"],
@@ -91,3 +92,8 @@ class OnlinePhase:
         )
         s["online_episodes"] += 1
         s["online_successes"] += int(success)
+
+
+def owed_updates(env_step: int, utd_ratio: float) -> int:
+    """Online updates due after `env_step` env steps at `utd_ratio` (1e-9: 0.1 x 30 is 3, not 2.999...)."""
+    return int(env_step * utd_ratio + 1e-9)

@@ -87,6 +87,7 @@ def train_act(args, run: Run, run_dir: Path) -> dict:
     inproc = args.inprocess
     eval_wall = None
     reached = _checkpoint_step(last)
+    walls = run_dir / "train_wall_s.txt"  # one line per launch: the run's cost over all of them
     if reached is None or reached < steps:
         if reached is not None and (last / "training_state").is_dir():  # interrupted: lerobot-train --resume
             resume = [
@@ -95,16 +96,13 @@ def train_act(args, run: Run, run_dir: Path) -> dict:
                 *flags(ACT_DATA_PLUGIN),
             ]
             log = run_dir / f"train_resume_{reached}.log"
-            wall = launch.run_tool("lerobot-train", resume, log, inproc, env=_plugin_env())
+            launch.run_counted("lerobot-train", resume, log, inproc, walls, env=_plugin_env())
         else:
             shutil.rmtree(run_dir, ignore_errors=True)
-            wall = launch.run_tool(
-                "lerobot-train", train_args, run_dir / "train.log", inproc, env=_plugin_env()
+            launch.run_counted(
+                "lerobot-train", train_args, run_dir / "train.log", inproc, walls, env=_plugin_env()
             )
-        walls = run_dir / "train_wall_s.txt"  # one line per launch: the run's cost over all of them
-        with open(walls, "a") as f:
-            f.write(f"{wall:.1f}\n")
-    train_wall = _act_train_wall(run_dir)
+    train_wall = launch.counted_wall(walls)
     eval_args, eval_env = act_eval_args(args, run, policy_dir, eval_dir, episode_length)
     if not (eval_dir / "eval_info.json").exists():
         shutil.rmtree(eval_dir, ignore_errors=True)
@@ -142,12 +140,13 @@ def cqnas_updates(args, run: Run) -> int:
     from dataclasses import fields
 
     from cqnas_lerobot.train.config import CQNASTrainConfig
+    from cqnas_lerobot.train.online_phase import owed_updates
 
     try:
         utd = float(_train_option(args, run, "utd_ratio"))
     except KeyError:  # not in the config file: cqnas-train's default
         utd = next(f.default for f in fields(CQNASTrainConfig) if f.name == "utd_ratio")
-    return max(1, args.offline_steps + int(args.online_steps * utd + 1e-9))  # the online loop's count
+    return max(1, args.offline_steps + owed_updates(args.online_steps, utd))  # the online loop's count
 
 
 def _train_option(args, run: Run, key: str):
@@ -170,12 +169,6 @@ def _checkpoint_step(last: Path) -> int | None:
 
 def _train_logs(run_dir: Path) -> list[Path]:
     return sorted(Path(run_dir).glob("train*.log"))  # train.log, then train_resume_<step>.log per resume
-
-
-def _act_train_wall(run_dir: Path) -> float | None:
-    """lerobot-train's wall seconds summed over its launches (train_wall_s.txt), None if it never ran here."""
-    walls = Path(run_dir) / "train_wall_s.txt"
-    return sum(map(float, walls.read_text().split())) if walls.exists() else None
 
 
 def _act_update_seconds(run_dir: Path) -> float | None:

@@ -7,6 +7,7 @@ import shlex
 import shutil
 from pathlib import Path
 
+from cqnas_lerobot.train.checkpoint import latest_checkpoint
 from cqnas_lerobot.train.run_log import read_jsonl
 from experiments.common import launch, spec
 from experiments.common.cli import flags
@@ -20,7 +21,8 @@ def cqnas_args(args, run: Run, run_dir: Path, data: Dataset, extra: dict | None 
     options = {
         "dataset.root": data.root, "dataset.repo_id": data.repo_id, "env.task": run.task,
         "offline_steps": args.offline_steps, "online_steps": args.online_steps, "eval_freq": args.eval_freq,
-        "eval_episodes": args.eval_episodes, "eval_seed": EVAL_SEED, "video_episodes": 0, "save_freq": 0,
+        "eval_episodes": args.eval_episodes, "eval_seed": EVAL_SEED, "video_episodes": 0,
+        "save_freq": args.eval_freq if run.obs == "state" else 0,  # resumable; pixel buffers are too big
         "num_threads": 1, "seed": run.seed, "output_dir": run_dir,
         **o.train_args, **run.method.overrides, **(extra or {}), **args.set_dict,
     }  # fmt: skip
@@ -28,20 +30,26 @@ def cqnas_args(args, run: Run, run_dir: Path, data: Dataset, extra: dict | None 
 
 
 def train_cqnas(args, run: Run, run_dir: Path, extra: dict | None = None) -> dict:
-    """cqnas-train one run (a stale, unfinished run folder is started afresh); read its outputs."""
+    """cqnas-train one run; an unfinished one goes on from its last checkpoint (cqnas-train --resume), or
+    starts afresh if it has none. Read its outputs."""
     data = dataset(args, run.task, run.noise, run.obs)
     train_args = cqnas_args(args, run, run_dir, data, extra)
-    wall = None
+    walls = run_dir.with_name(run_dir.name + ".wall_s.txt")  # beside: cqnas-train creates the run folder
     if not (run_dir / "summary.json").exists():
-        shutil.rmtree(run_dir, ignore_errors=True)
-        wall = launch.run_tool(
-            "cqnas-train", train_args, run_dir.with_name(run_dir.name + ".log"), args.inprocess
-        )
+        last = latest_checkpoint(run_dir)
+        if last is None:
+            shutil.rmtree(run_dir, ignore_errors=True)
+            walls.unlink(missing_ok=True)
+            launch_args, log = train_args, run_dir.with_name(run_dir.name + ".log")
+        else:  # stopped mid-run (a session ended)
+            launch_args = [*train_args, "--resume=true"]
+            log = run_dir.with_name(f"{run_dir.name}.resume_{last.name}.log")
+        launch.run_counted("cqnas-train", launch_args, log, args.inprocess, walls)
     record = read_cqnas_run(run_dir)
     if not spec.KEEP_CHECKPOINTS:
         shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
     record.update(
-        wall_s=wall,
+        wall_s=launch.counted_wall(walls),
         command=shlex.join(["cqnas-train", *train_args]),
         dataset=dataset_brief(data),
         launcher="inprocess" if args.inprocess else "subprocess",

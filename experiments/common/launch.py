@@ -56,6 +56,23 @@ def run_tool(tool: str, args: list[str], log_path: Path, inprocess: bool, env: d
     return time.perf_counter() - t0
 
 
+def run_counted(tool: str, args: list[str], log_path: Path, inprocess: bool, walls: Path, env=None) -> None:
+    """run_tool, adding its wall seconds as a line to `walls`, also when it is stopped (SIGTERM, Ctrl-C): a
+    run resumed over several launches (sessions) costs the sum. A launch killed outright is not counted."""
+    t0 = time.perf_counter()
+    try:
+        run_tool(tool, args, log_path, inprocess, env=env)
+    finally:
+        walls.parent.mkdir(parents=True, exist_ok=True)
+        with open(walls, "a") as f:
+            f.write(f"{time.perf_counter() - t0:.1f}\n")
+
+
+def counted_wall(walls: Path) -> float | None:
+    """The seconds run_counted wrote to `walls`, summed over the launches; None if it never ran here."""
+    return sum(map(float, walls.read_text().split())) if walls.exists() else None
+
+
 def _run_inprocess(tool: str, args: list[str], env: dict) -> None:
     import importlib
 

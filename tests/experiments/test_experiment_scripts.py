@@ -124,6 +124,42 @@ def test_interrupted_act_run_goes_on_from_its_last_checkpoint(cache, tmp_path, m
     assert record["updates"] == 15 and record["train_wall_s"] > 0
 
 
+def test_interrupted_critic_run_goes_on_from_its_last_checkpoint(cache, tmp_path, monkeypatch):
+    """A state cqnas-train run stopped mid-way (a session ending) is resumed from its last checkpoint (one
+    every eval_freq env steps) with cqnas-train --resume, and its wall-clock sums the launches."""
+    monkeypatch.setattr(common.spec, "KEEP_CHECKPOINTS", True)
+    argv = tiny(
+        tmp_path,
+        cache,
+        "--pixel_tasks",
+        "none",
+        "--methods",
+        "cqn",
+        "--eval_freq",
+        "5",
+        *HALF_UTD,
+        inprocess=False,
+    )
+    main_comparison.main(argv)
+    run_dir = tmp_path / "runs/state/cqn" / TASK / "seed0"
+    checkpoints = run_dir / "checkpoints"
+    tags = [p.name for p in sorted(checkpoints.iterdir()) if not p.is_symlink()]
+    assert tags[-2:] == ["0000007_0000005", "0000010_0000010"]  # update_envstep: env steps 5 and 10
+    first_curve = json.loads((tmp_path / "runs/state/cqn" / TASK / "seed0.json").read_text())["curve"]
+    # as if stopped after env step 5: no last checkpoint, no summary, no record
+    shutil.rmtree(checkpoints / tags[-1])
+    (checkpoints / "last").unlink()
+    (checkpoints / "last").symlink_to(tags[-2])
+    (run_dir / "summary.json").unlink()
+    (tmp_path / "runs/state/cqn" / TASK / "seed0.json").unlink()
+    main_comparison.main(argv)
+    assert "--resume=true" in (run_dir.parent / f"seed0.resume_{tags[-2]}.log").read_text()
+    record = json.loads((tmp_path / "runs/state/cqn" / TASK / "seed0.json").read_text())
+    assert record["updates"] == 5 + 10 // 2 and record["env_steps"] == 10
+    assert [e["env_step"] for e in record["curve"]] == [e["env_step"] for e in first_curve]
+    assert len((run_dir.parent / "seed0.wall_s.txt").read_text().split()) == 2 and record["wall_s"] > 0
+
+
 def test_execution_modes_of_main_policies(main_out, cache, tmp_path):
     out = tmp_path / "modes"
     execution_modes.main(tiny(out, cache, "--cqnas_k", "16", "--reuse_from", str(main_out), *HALF_UTD))
