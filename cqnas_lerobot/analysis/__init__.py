@@ -1,6 +1,8 @@
 """Demonstration analysis (notebooks/demo_analysis.ipynb): per-episode jitter and noise, the critic along
-a demonstration, learning curves across seeds. Figures: cqnas_lerobot.analysis.plots."""
+a demonstration, learning curves across seeds, the campaign's committed records. Figures:
+cqnas_lerobot.analysis.plots."""
 
+from cqnas_lerobot.analysis.campaign_records import load_records, record_curves
 from cqnas_lerobot.analysis.critic_probe import CriticProbe, load_policy, probe_episode, probe_table
 from cqnas_lerobot.analysis.curves import (
     aggregate_curves,
@@ -32,12 +34,14 @@ __all__ = [
     "high_frequency_energy",
     "load_datasets",
     "load_policy",
+    "load_records",
     "load_run",
     "metric_curve",
     "noise_std",
     "preset_summary",
     "probe_episode",
     "probe_table",
+    "record_curves",
     "run_curve",
     "score_summary",
 ]

@@ -345,3 +345,44 @@ def plot_overview(
         axes[1, 1].set_axis_off()
     fig.tight_layout()
     return fig
+
+
+def plot_campaign_records(runs: pd.DataFrame, curves: pd.DataFrame):
+    """The campaign's records (analysis.campaign_records), one column per (task, noise): evaluation success
+    along the online phase per method (thin: each seed, thick: the mean; an offline-only method is its
+    dashed level), and each run's final success against the share of its own online episodes it solved."""
+    cells = list(runs.groupby(["task", "noise"], sort=True).groups)
+    fig, axes = plt.subplots(2, len(cells), figsize=(5 * len(cells), 7), squeeze=False)
+    colors = {label: f"C{i}" for i, label in enumerate(sorted(runs["label"].unique()))}
+    for col, (task, noise) in enumerate(cells):
+        top, bottom = axes[0, col], axes[1, col]
+        cell_runs = runs[(runs.task == task) & (runs.noise == noise)]
+        cell_curves = curves[(curves.task == task) & (curves.noise == noise)]
+        for label, group in cell_runs.groupby("label"):
+            c, n = colors[label], len(group)
+            seeds = cell_curves[cell_curves.label == label]
+            if seeds.empty:
+                top.axhline(
+                    group.final_success.mean(), color=c, ls="--", label=f"{label} ({n}, offline only)"
+                )
+                continue
+            for _, seed in seeds.groupby("seed"):
+                top.plot(seed.env_step, seed.success, color=c, alpha=0.25, lw=0.8)
+            mean = seeds.groupby("env_step").success.mean()
+            top.plot(mean.index, mean.values, color=c, lw=2, label=f"{label} ({n} seeds)")
+            bottom.scatter(group.online_solved, group.final_success, color=c, label=label)
+        top.set(
+            title=f"{task}, {noise}",
+            xlabel="online env steps",
+            ylabel="evaluation success",
+            ylim=(-0.05, 1.05),
+        )
+        bottom.set(
+            xlabel="share of its own online episodes solved", ylabel="final success", xlim=(-0.05, 1.05)
+        )
+        bottom.set_ylim(-0.05, 1.05)
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    return fig

@@ -6,7 +6,7 @@ import pytest
 from cqnas_lerobot.analysis.notebook import NOTEBOOK, cell_errors, execute_notebook, figure_outputs
 
 FIGURES = {"episodes", "presets", "spectra", "frames", "actions", "critic", "probe_vs_noise", "learning_curves",
-           "training_metrics", "overview"}  # fmt: skip
+           "training_metrics", "campaign", "overview"}  # fmt: skip
 
 
 @pytest.mark.slow
@@ -30,3 +30,4 @@ def test_notebook_runs_and_shows_every_figure(notebook_inputs, tmp_path):
     assert (fig_dir / "demo_analysis.png").stat().st_size > 20000
     text = "".join(o.get("text", "") for c in nb.cells for o in c.get("outputs", []))
     assert "1 runs: " in text and "policy " in text  # the run and its policy were found, not skipped
+    assert " run records under results/campaign" in text and "0 run records" not in text  # the committed ones

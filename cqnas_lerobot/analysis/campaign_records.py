@@ -1,0 +1,53 @@
+"""The campaign's committed run records as tables: what a fresh clone can analyse without any run folder.
+
+experiments/campaign.py writes one small JSON per finished run under
+`results/campaign/<noise>/runs/<obs>/<method>/<task>/seed<N>.json` (final success, the learning curve, the
+online episodes it solved, wall-clock, the exact command).
+
+    runs = load_records("results/campaign")     # one row per run
+    curves = record_curves(runs)                # one row per (run, evaluation)
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+
+COLUMNS = ["noise", "task", "method", "label", "seed", "offline_success", "final_success", "updates",
+           "env_steps", "online_episodes", "online_successes", "wall_s"]  # fmt: skip
+
+
+def load_records(root: str | Path) -> pd.DataFrame:
+    """Every `seed<N>.json` under root/<noise>/runs/, one row each, sorted; `online_solved` is the share of
+    its own online episodes a run solved (NaN for offline-only methods such as ACT)."""
+    rows = []
+    for path in sorted(Path(root).glob("*/runs/*/*/*/seed*.json")):
+        record = json.loads(path.read_text())
+        rows.append({**{k: record.get(k) for k in COLUMNS}, "curve": record.get("curve") or [], "path": path})
+    runs = pd.DataFrame(rows, columns=[*COLUMNS, "curve", "path"])
+    episodes = pd.to_numeric(runs["online_episodes"], errors="coerce")
+    runs["online_solved"] = pd.to_numeric(runs["online_successes"], errors="coerce") / episodes.where(
+        episodes > 0
+    )
+    return runs.sort_values(["noise", "task", "method", "seed"], ignore_index=True)
+
+
+def record_curves(runs: pd.DataFrame) -> pd.DataFrame:
+    """The evaluations along each run (offline end, then every eval_freq env steps); an offline-only method
+    has none and is left out (plot it as a level: its final_success)."""
+    rows = [
+        {
+            "noise": r.noise,
+            "task": r.task,
+            "label": r.label,
+            "seed": r.seed,
+            "phase": e["phase"],
+            "env_step": e["env_step"],
+            "success": e["success_rate"],
+        }  # fmt: skip
+        for r in runs.itertuples()
+        for e in r.curve
+    ]
+    return pd.DataFrame(rows, columns=["noise", "task", "label", "seed", "phase", "env_step", "success"])
