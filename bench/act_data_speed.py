@@ -32,7 +32,9 @@ from experiments.common import ROOT, launch  # noqa: E402
 def read_batch(root: Path, chunk: int, indices: list[int], query) -> tuple[float, list[dict]]:
     DatasetReader._query_hf_dataset = query
     fps = json.loads((root / "meta/info.json").read_text())["fps"]
-    ds = LeRobotDataset("local/bench", root=root, delta_timestamps={"action": [i / fps for i in range(chunk)]})
+    ds = LeRobotDataset(
+        "local/bench", root=root, delta_timestamps={"action": [i / fps for i in range(chunk)]}
+    )
     ds[0]  # the plugin stacks its columns on the first query: a one-off, not a per-batch cost
     t0 = time.perf_counter()
     items = [ds[i] for i in indices]
@@ -40,14 +42,18 @@ def read_batch(root: Path, chunk: int, indices: list[int], query) -> tuple[float
 
 
 def same(a: list[dict], b: list[dict]) -> bool:
-    return all(torch.equal(x[k], y[k]) if torch.is_tensor(x[k]) else x[k] == y[k] for x, y in zip(a, b) for k in x)
+    return all(
+        torch.equal(x[k], y[k]) if torch.is_tensor(x[k]) else x[k] == y[k] for x, y in zip(a, b) for k in x
+    )
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--root", type=Path, help="a LeRobot dataset folder; default: generate one")
     p.add_argument("--batch", type=int, default=128, help="samples per batch (the campaign's ACT: 2 x 64)")
-    p.add_argument("--chunks", type=int, nargs="+", default=[16, 100], help="ACT chunk sizes (ours 16, ACT's 100)")
+    p.add_argument(
+        "--chunks", type=int, nargs="+", default=[16, 100], help="ACT chunk sizes (ours 16, ACT's 100)"
+    )
     p.add_argument("--repeats", type=int, default=2)
     args = p.parse_args()
     torch.set_num_threads(1)
@@ -73,7 +79,9 @@ def main() -> None:
                 t_mem, held = read_batch(root, chunk, indices, plugin.query_from_memory)
                 best = {"stock": min(best["stock"], t_stock), "memory": min(best["memory"], t_mem)}
             ratio = best["stock"] / best["memory"]
-            print(f"| {chunk} | {best['stock']:.3f} | {best['memory']:.3f} | {ratio:.1f}x | {same(stock, held)} |")
+            print(
+                f"| {chunk} | {best['stock']:.3f} | {best['memory']:.3f} | {ratio:.1f}x | {same(stock, held)} |"
+            )
 
 
 if __name__ == "__main__":
