@@ -57,6 +57,17 @@ METHODS = [
     Method("utd2", "2 updates per env step", overrides={**K, "utd_ratio": 2.0}),
     Method("act_online", "acting with the online critic", overrides={**K, "policy.acting_critic": "online"}),
     Method("frames", "replay uniform over frames", overrides={**K, "replay_sampling": "frames"}),
+    # The campaign's recipe with each of the authors' choices undone, against the recipe's own seeds.
+    Method(
+        "recipe_act_online",
+        "paper state recipe, acting with the online critic",
+        overrides={**K, **RECIPE, "policy.acting_critic": "online"},
+    ),
+    Method(
+        "recipe_frames",
+        "paper state recipe, replay uniform over frames",
+        overrides={**K, **RECIPE, "replay_sampling": "frames"},
+    ),
 ]
 
 
