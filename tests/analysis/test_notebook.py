@@ -1,6 +1,8 @@
 """notebooks/demo_analysis.ipynb runs top to bottom (nbclient, a fresh kernel) on a tiny generated dataset
 per preset and a tiny cqnas-train run, and shows every figure."""
 
+import re
+
 import pytest
 
 from cqnas_lerobot.analysis.notebook import NOTEBOOK, cell_errors, execute_notebook, figure_outputs
@@ -30,4 +32,5 @@ def test_notebook_runs_and_shows_every_figure(notebook_inputs, tmp_path):
     assert (fig_dir / "demo_analysis.png").stat().st_size > 20000
     text = "".join(o.get("text", "") for c in nb.cells for o in c.get("outputs", []))
     assert "1 runs: " in text and "policy " in text  # the run and its policy were found, not skipped
-    assert " run records under results/campaign" in text and "0 run records" not in text  # the committed ones
+    found = re.search(r"(\d+) run records under results/campaign", text)
+    assert found and int(found.group(1)) > 0, text[-2000:]  # the committed campaign records were read
