@@ -378,9 +378,11 @@ def plot_campaign_records(runs: pd.DataFrame, curves: pd.DataFrame):
             ylim=(-0.05, 1.05),
         )
         bottom.set(
-            xlabel="share of its own online episodes solved", ylabel="final success", xlim=(-0.05, 1.05)
+            xlabel="share of its own online episodes solved",
+            ylabel="final success",
+            xlim=(-0.05, 1.05),
+            ylim=(-0.05, 1.05),
         )
-        bottom.set_ylim(-0.05, 1.05)
         for ax in (top, bottom):
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7, loc="lower right")

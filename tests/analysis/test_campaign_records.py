@@ -16,8 +16,10 @@ def _write(root, noise, method, seed, **record):
 def test_records_become_one_row_per_run_and_one_per_evaluation(tmp_path):
     curve = [{"phase": "offline", "update": 3, "env_step": 0, "success_rate": 0.25},
              {"phase": "online", "update": 8, "env_step": 10, "success_rate": 0.5}]  # fmt: skip
+    # an offline phase evaluated twice (eval_freq < offline_steps): only its end is the curve's step 0
+    longer = [{"phase": "offline", "update": 2, "env_step": 0, "success_rate": 0.9}, *curve]
     _write(tmp_path, "noisy", "cqnas_k4", 1, label="CQN-AS K=4", final_success=0.5, online_episodes=4,
-           online_successes=3, curve=curve)  # fmt: skip
+           online_successes=3, curve=longer)  # fmt: skip
     _write(tmp_path, "noisy", "act", 0, label="ACT", final_success=0.75, env_steps=0)  # offline only
     _write(tmp_path, "very_noisy", "cqnas_k4", 0, label="CQN-AS K=4", final_success=0.0, online_episodes=0,
            online_successes=0, curve=curve[:1])  # fmt: skip
