@@ -68,9 +68,11 @@ def main(argv: list[str] | None = None) -> dict:
             "--eval_episodes", str(args.eval_episodes), "--out", str(args.out / noise),
             "--records", str(args.records / noise), *args.passthrough,
         ])  # fmt: skip
+    # the summary covers every committed record, not only this launch's noises (a one-cell launch must not
+    # drop the other noise's tables from summary.md)
     records = {
         noise: [r for _, r in common.run_records(args.records / noise)]
-        for noise in args.noises
+        for noise in dict.fromkeys([*NOISES, *args.noises])
         if (args.records / noise).exists()
     }
     return report(records, args.records)
@@ -123,12 +125,15 @@ def curves(records: list[dict], task: str) -> dict[str, tuple[np.ndarray, np.nda
 def _curve_points(record: dict) -> list[tuple[int, float]]:
     """(online env step, success) of a run: the offline phase's last evaluation at step 0, then the online
     ones; an offline-only method (ACT: no curve) is its one evaluation at step 0."""
+    from cqnas_lerobot.analysis.campaign_records import offline_end_then_online
+
     curve = record.get("curve") or [
         {"phase": "offline", "update": 0, "success_rate": record["final_success"]}
     ]
-    offline = [e for e in curve if e["phase"] == "offline"]
-    points = [(0, max(offline, key=lambda e: e["update"])["success_rate"])] if offline else []
-    return points + [(e["env_step"], e["success_rate"]) for e in curve if e["phase"] == "online"]
+    return [
+        (0 if e["phase"] == "offline" else e["env_step"], e["success_rate"])
+        for e in offline_end_then_online(curve)
+    ]
 
 
 def report(records_by_noise: dict[str, list[dict]], records_dir: Path) -> dict:

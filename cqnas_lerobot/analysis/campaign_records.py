@@ -48,14 +48,15 @@ def record_curves(runs: pd.DataFrame) -> pd.DataFrame:
             "success": e["success_rate"],
         }  # fmt: skip
         for r in runs.itertuples()
-        for e in _offline_end_then_online(r.curve)
+        for e in offline_end_then_online(r.curve)
     ]
     return pd.DataFrame(rows, columns=["noise", "task", "label", "seed", "phase", "env_step", "success"])
 
 
-def _offline_end_then_online(curve: list[dict]) -> list[dict]:
+def offline_end_then_online(curve: list[dict]) -> list[dict]:
     """An offline phase longer than eval_freq is evaluated more than once, all at env step 0: keep its last
-    evaluation, as experiments/campaign.py's curves do, so step 0 is the policy the online phase starts from."""
+    evaluation (the policy the online phase starts from), then the online ones. experiments/campaign.py's
+    curves use it too."""
     offline = [e for e in curve if e["phase"] == "offline"]
     return ([max(offline, key=lambda e: e["update"])] if offline else []) + [
         e for e in curve if e["phase"] != "offline"

@@ -248,3 +248,6 @@ def test_campaign_keeps_records_and_continues_from_them(tmp_path, cache):
     with nothing_runs():
         campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough])
     assert len(sorted((tmp_path / "out2").glob("noisy/runs/*/*/*/seed0.json"))) == 2
+    # a launch for another noise keeps this noise's tables in the summary (a one-cell launch rewrites it)
+    result = campaign.main(["--report_only", "--noises", "very_noisy", "--records", str(records)])
+    assert f"noisy/{TASK}" in result and f"## {TASK}, noisy demos" in (records / "summary.md").read_text()
