@@ -8,6 +8,7 @@ task (stratified) and reports the percentile interval; two methods are resampled
 
 from __future__ import annotations
 
+import contextlib
 import os
 import warnings
 
@@ -30,13 +31,27 @@ def iqm(scores) -> float:
     return float(metrics.aggregate_iqm(_runs_by_tasks(scores)))
 
 
+@contextlib.contextmanager
+def _seeded_global_rng(seed: int):
+    """rliable 1.2's bootstraps draw their resampling indices from numpy's global RNG (`np.random.choice` in
+    StratifiedBootstrap.update_indices), not from the random_state they are given: without this, an interval
+    depends on every random draw made before it in the process. Seed it for the call, then put it back."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
+
+
 def _interval(
     score_dict: dict, func, n_boot: int, confidence: float, seed: int
 ) -> tuple[float, float, float]:
-    points, intervals = rly.get_interval_estimates(
-        score_dict, func, reps=n_boot or N_BOOT, confidence_interval_size=confidence,
-        random_state=np.random.RandomState(seed),
-    )  # fmt: skip
+    with _seeded_global_rng(seed):
+        points, intervals = rly.get_interval_estimates(
+            score_dict, func, reps=n_boot or N_BOOT, confidence_interval_size=confidence,
+            random_state=np.random.RandomState(seed),
+        )  # fmt: skip
     (key,) = score_dict
     return float(points[key][0]), float(intervals[key][0, 0]), float(intervals[key][1, 0])
 
@@ -69,8 +84,9 @@ def probability_of_improvement_ci(scores_a, scores_b, n_boot: int | None = None,
     )
 
 
-def performance_profiles(score_dict: dict, taus: np.ndarray, n_boot: int | None = None):
+def performance_profiles(score_dict: dict, taus: np.ndarray, n_boot: int | None = None, seed: int = 0):
     """{method: fraction of runs with score > tau} and its 95% bands, for each tau (rliable's profile)."""
-    return rly.create_performance_profile(
-        {k: _runs_by_tasks(v) for k, v in score_dict.items()}, taus, reps=n_boot or N_BOOT
-    )
+    with _seeded_global_rng(seed):
+        return rly.create_performance_profile(
+            {k: _runs_by_tasks(v) for k, v in score_dict.items()}, taus, reps=n_boot or N_BOOT
+        )

@@ -136,6 +136,23 @@ def _curve_points(record: dict) -> list[tuple[int, float]]:
     ]
 
 
+def start_state_table(records: list[dict]) -> list[str]:
+    """Markdown: per held-out evaluation episode (the same start states for every run), how many of each
+    method's seeds solve it at the end: whether methods fail on the same start states or on different ones."""
+    by_method: dict[str, list[list[bool]]] = {}
+    for r in records:
+        by_method.setdefault(_label(records, r["method"]), []).append(r.get("final_successes") or [])
+    n = min((len(s) for runs in by_method.values() for s in runs), default=0)
+    if n == 0:
+        return []
+    lines = ["| seeds solving each evaluation episode (its start state) | " + " | ".join(map(str, range(n))) + " |",
+             "| --- |" + " --- |" * n]  # fmt: skip
+    for label, runs in by_method.items():
+        solved = np.sum([s[:n] for s in runs], axis=0)
+        lines.append(f"| {label} ({len(runs)} seeds) | " + " | ".join(str(int(k)) for k in solved) + " |")
+    return lines
+
+
 def report(records_by_noise: dict[str, list[dict]], records_dir: Path) -> dict:
     lines, result = ["# Campaign: CQN-AS vs ACT (BC) vs CQN on noisy demonstrations", ""], {}
     for noise, records in records_by_noise.items():
@@ -151,6 +168,7 @@ def report(records_by_noise: dict[str, list[dict]], records_dir: Path) -> dict:
                 d, p = c["iqm_diff"], c["p_improve"]
                 lines.append(f"| {_label(mine, c['a'])} | {_label(mine, c['b'])} | {c['n'][0]} + {c['n'][1]} | {d[0]:+.2f} [{d[1]:+.2f}, "
                              f"{d[2]:+.2f}] | {p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}] |")  # fmt: skip
+            lines += ["", *start_state_table(mine)]
             labelled = {_label(mine, m): c for m, c in curves(mine, task).items()}
             plot_curves(labelled, records_dir / f"curves_{noise}_{task}.png", f"{task}, {noise}")
             lines += ["", f"![curves](curves_{noise}_{task}.png)", ""]

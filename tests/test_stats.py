@@ -59,3 +59,18 @@ def test_constant_scores_and_profiles():
     taus = np.linspace(0, 1, 5)
     profiles, _ = performance_profiles({"m": np.array([[0.1, 0.5, 0.9, 1.0]])}, taus, n_boot=50)
     np.testing.assert_allclose(profiles["m"], [1.0, 0.75, 0.5, 0.5, 0.0])  # fraction of runs > tau
+
+
+def test_intervals_depend_on_their_seed_only():
+    """rliable resamples with numpy's global RNG: an interval must not change with the draws made before it
+    (a report that adds a task must not move another task's CI), and it leaves the global RNG as it was."""
+    rng = np.random.default_rng(3)
+    a, b = rng.uniform(size=(1, 5)), rng.uniform(size=(1, 5))
+    first = iqm_difference_ci(a, b, n_boot=200), stratified_bootstrap_ci(a, n_boot=200)
+    np.random.seed(123)
+    np.random.rand(17)
+    state = np.random.get_state()[1].copy()
+    again = iqm_difference_ci(a, b, n_boot=200), stratified_bootstrap_ci(a, n_boot=200)
+    assert again == first
+    np.testing.assert_array_equal(np.random.get_state()[1], state)
+    assert iqm_difference_ci(a, b, n_boot=200, seed=1) != first[0]  # the seed does choose the resamples

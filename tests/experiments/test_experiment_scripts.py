@@ -251,3 +251,23 @@ def test_campaign_keeps_records_and_continues_from_them(tmp_path, cache):
     # a launch for another noise keeps this noise's tables in the summary (a one-cell launch rewrites it)
     result = campaign.main(["--report_only", "--noises", "very_noisy", "--records", str(records)])
     assert f"noisy/{TASK}" in result and f"## {TASK}, noisy demos" in (records / "summary.md").read_text()
+
+
+def test_compare_records_reads_record_folders(tmp_path, capsys):
+    from cqnas_lerobot.stats import iqm
+    from experiments import compare_records
+
+    a, b = [0.7, 0.8, 0.9, 0.8], [0.1, 0.5, 0.4, 0.3]
+    for name, finals in (("a", a), ("b", b)):
+        (tmp_path / name).mkdir()
+        for seed, final in enumerate(finals):
+            (tmp_path / name / f"seed{seed}.json").write_text(
+                json.dumps({"seed": seed, "final_success": final})
+            )
+    ref, other = compare_records.main([str(tmp_path / "a"), str(tmp_path / "b")])
+    assert other["diff"][0] == pytest.approx(iqm(np.array(a)) - iqm(np.array(b)))
+    assert other["p_improve"][0] == 1.0 and "p_improve" not in ref
+    assert "+0.45" in capsys.readouterr().out
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SystemExit, match="no seed.*json run records in"):
+        compare_records.main([str(tmp_path / "empty")])
