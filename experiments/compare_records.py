@@ -43,12 +43,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
             row["diff"], row["p_improve"] = iqm_difference_ci(ref, s), probability_of_improvement_ci(ref, s)
         rows.append(row)
         iqm, low, high = row["iqm"]
-        vs = "-"
+        vs = "- | -"
         if i:
             (d, dl, dh), (pi, pl, ph) = row["diff"], row["p_improve"]
             vs = f"{d:+.2f} [{dl:+.2f}, {dh:+.2f}] | {pi:.2f} [{pl:.2f}, {ph:.2f}]"
         print(f"| {folder} | {','.join(map(str, seeds))} | {' / '.join(f'{x:.2f}' for x in s)} | "
-              f"{iqm:.2f} [{low:.2f}, {high:.2f}] | {vs if i else '- | -'} |")  # fmt: skip
+              f"{iqm:.2f} [{low:.2f}, {high:.2f}] | {vs} |")  # fmt: skip
     return rows
 
 
