@@ -271,3 +271,18 @@ def test_compare_records_reads_record_folders(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     with pytest.raises(SystemExit, match="no seed.*json run records in"):
         compare_records.main([str(tmp_path / "empty")])
+
+
+def test_offline_phase_is_an_offline_learning_curve(tmp_path, cache):
+    """An offline-only run (no online env steps) is evaluated every --eval_freq updates, and the summary
+    lists each evaluation per run."""
+    from experiments import offline_phase
+
+    out = tmp_path / "offline"
+    argv = tiny(out, cache, "--methods", "recipe", "--offline_steps", "4", "--online_steps", "0",
+                "--eval_freq", "2")  # fmt: skip
+    offline_phase.main(argv)
+    (run,) = check_outputs(out, "offline_phase", 1)["runs"]
+    assert [(e["phase"], e["update"]) for e in run["curve"]] == [("offline", 2), ("offline", 4)]
+    assert run["env_steps"] == 0 and run["updates"] == 4
+    assert "| 2 / 4 updates |" in (out / "summary.md").read_text()
