@@ -7,10 +7,9 @@ import json
 import os
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+# A bare Figure draws with the Agg canvas: no pyplot, so importing this module leaves the user's backend
+# (a notebook's inline one) as it was.
+from matplotlib.figure import Figure
 
 
 def write_jsonl_atomic(path: Path, rows: list[dict]) -> None:
@@ -90,7 +89,8 @@ def plot_learning_curve(history: list[dict], path: Path) -> None:
     offline = [h for h in history if h["phase"] == "offline"]
     online = [h for h in history if h["phase"] == "online"]
     n_off = max([h["update"] for h in offline], default=0)
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = Figure(figsize=(7, 4))
+    ax = fig.subplots()
     if offline:
         ax.plot(
             [h["update"] for h in offline],
@@ -111,5 +111,4 @@ def plot_learning_curve(history: list[dict], path: Path) -> None:
     fig.tight_layout()
     tmp = path.with_name(path.stem + ".tmp.png")
     fig.savefig(tmp, dpi=100)
-    plt.close(fig)
     os.replace(tmp, path)

@@ -235,3 +235,18 @@ def test_two_process_offline_phase_then_online_on_main(reach_state_dataset, tmp_
         f"{20 + step:07d}_{step:07d}" for step in (10, 20, 30, 40, 50, 60)
     ]  # written once each, by the main process
     CQNASPolicy.from_pretrained(Path(summary["policy_dir"]))
+
+
+def test_training_modules_leave_the_matplotlib_backend_alone(tmp_path):
+    """A notebook imports the trainer and analysis code after choosing its own backend: importing them must
+    not switch it to Agg (plt.show would then draw nothing), and the learning curve still draws."""
+    code = (
+        "import matplotlib; matplotlib.use('svg')\n"
+        "import cqnas_lerobot.train.trainer, cqnas_lerobot.analysis.curves\n"
+        "from cqnas_lerobot.train.run_log import plot_learning_curve\n"
+        "assert matplotlib.get_backend() == 'svg', matplotlib.get_backend()\n"
+        f"plot_learning_curve([{{'phase': 'offline', 'update': 5, 'env_step': 0, 'success_rate': 0.5}}], "
+        f"__import__('pathlib').Path({str(tmp_path / 'c.png')!r}))\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "MPLBACKEND": ""})
+    assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
