@@ -6,8 +6,8 @@ updates + 10k online env steps, with the critics starting the online phase at 0.
 0.70-0.85. This asks whether a longer offline phase closes that gap, and if not, which part of the critic's
 training holds its greedy policy back: the learning rate (ACT's is raised 10x for short budgets, the
 critic's is the paper's), the TD loss competing with the demo margin loss (critic_lambda 0: margin only),
-the margin itself (the paper's BiGym value), or the network's size (the CPU preset's 128 against the paper's
-state recipe's 1024). Every setting is the campaign's recipe with one change; offline only (no env steps but
+the margin itself (the paper's BiGym value), the network's size (the CPU preset's 128 against the paper's
+state recipe's 1024), or the action sequence's length (K=4 against ACT's chunk of 16, both ensembled). Every setting is the campaign's recipe with one change; offline only (no env steps but
 the evaluations), 20 held-out episodes every --eval_freq updates.
 
     .venv/bin/python experiments/offline_phase.py --seeds 2 --tasks pick-place-v3 \
@@ -42,6 +42,7 @@ METHODS = [
     Method("margin_only", "recipe, critic_lambda 0 (demo margin loss only)", overrides={**K4, "policy.critic_lambda": 0.0}),
     Method("margin0.1", "recipe, bc_margin 0.1 (the paper's BiGym margin)", overrides={**K4, "policy.bc_margin": 0.1}),
     Method("hidden512", "recipe, hidden_dim 512", overrides={**K4, "policy.hidden_dim": 512}),
+    Method("k16", "recipe, K=16 (ACT's chunk length)", overrides={**K4, "policy.action_sequence": 16}),
     Method("act", "ACT (BC, LeRobot), as many updates", kind="act"),
 ]  # fmt: skip
 
