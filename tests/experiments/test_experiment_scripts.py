@@ -286,3 +286,18 @@ def test_offline_phase_is_an_offline_learning_curve(tmp_path, cache):
     assert [(e["phase"], e["update"]) for e in run["curve"]] == [("offline", 2), ("offline", 4)]
     assert run["env_steps"] == 0 and run["updates"] == 4
     assert "| 2 / 4 updates |" in (out / "summary.md").read_text()
+
+
+def test_demo_fit_reads_a_finished_run(main_out, capsys):
+    """The greedy-vs-demonstrated read-out of a trained critic, split by the dataset's success flag."""
+    from experiments import demo_fit
+
+    run = next(p.parent for p in sorted(main_out.glob("runs/state/cqn*/*/seed0/policy")))
+    (fit,) = demo_fit.main([str(run)])
+    assert fit["demos"]["episodes"] + fit["failed"]["episodes"] == 3  # the tiny dataset's episodes
+    for part in ("demos", "failed"):
+        if fit[part]["episodes"]:
+            assert 0.0 <= fit[part]["coarse_disagree"] <= 1.0 and 0.0 <= fit[part]["action_gap"] <= 2.0
+    assert str(run) in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="not a finished cqnas-train run"):
+        demo_fit.main([str(main_out)])
