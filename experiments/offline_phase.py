@@ -7,8 +7,9 @@ updates + 10k online env steps, with the critics starting the online phase at 0.
 training holds its greedy policy back: the learning rate (ACT's is raised 10x for short budgets, the
 critic's is the paper's), the TD loss competing with the demo margin loss (critic_lambda 0: margin only),
 the margin itself (the paper's BiGym value), the network's size (the CPU preset's 128 against the paper's
-state recipe's 1024), or the action sequence's length (K=4 against ACT's chunk of 16, both ensembled). Every setting is the campaign's recipe with one change; offline only (no env steps but
-the evaluations), 20 held-out episodes every --eval_freq updates.
+state recipe's 1024), or the action sequence's length (K=4 against ACT's chunk of 16, both ensembled).
+Every setting is the campaign's recipe with one change (the setting name "state K=4" is that base); offline
+only (no env steps but the evaluations), 20 held-out episodes every --eval_freq updates.
 
     .venv/bin/python experiments/offline_phase.py --seeds 2 --tasks pick-place-v3 \
         --records results/experiments/offline_phase
