@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from filelock import FileLock
 
 from experiments.common import launch
 from experiments.common.cli import flags
@@ -39,13 +40,20 @@ def dataset(args, task: str, noise: str, obs: str) -> Dataset:
     o = OBSERVATIONS[obs]
     name = dataset_ref(args, task, noise, obs).root.name
     cache = Path(args.cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    # Two launches at once (one per core) share the cache: the second waits for the first's generation
+    # instead of deleting its half-written copy.
+    with FileLock(cache / f".{name}.lock"):
+        return _cached_or_generated(args, task, noise, o, cache, name)
+
+
+def _cached_or_generated(args, task: str, noise: str, o, cache: Path, name: str) -> Dataset:
     root, summary_path = cache / name, cache / f"{name}.json"
     if summary_path.exists() and (root / "meta" / "info.json").exists():
         return Dataset(root, f"local/{name}", json.loads(summary_path.read_text()))
     tmp = cache / f".tmp-{name}"
     shutil.rmtree(tmp, ignore_errors=True)
     shutil.rmtree(root, ignore_errors=True)
-    cache.mkdir(parents=True, exist_ok=True)
     tmp_summary = cache / f".tmp-{name}.json"
     gen_args = [
         f"--config_path={ROOT / o.datagen_config}", f"--task={task}", f"--noise={noise}",
@@ -68,8 +76,13 @@ def act_dataset(data: Dataset, obs: str) -> Dataset:
     if obs != "state":
         return data
     root = data.root.with_name(data.root.name + "_act")
-    if (root / "meta" / "stats.json").exists():
-        return Dataset(root, data.repo_id + "_act", data.summary)
+    with FileLock(root.with_name(f".{root.name}.lock")):  # as in dataset(): parallel ACT launches share it
+        if not (root / "meta" / "stats.json").exists():
+            _write_act_copy(data, root)
+    return Dataset(root, data.repo_id + "_act", data.summary)
+
+
+def _write_act_copy(data: Dataset, root: Path) -> None:
     from lerobot.datasets.dataset_tools import modify_features
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
@@ -89,7 +102,6 @@ def act_dataset(data: Dataset, obs: str) -> Dataset:
     stats_path.write_text(json.dumps(stats, indent=4))
     shutil.rmtree(root, ignore_errors=True)
     os.replace(tmp, root)
-    return Dataset(root, data.repo_id + "_act", data.summary)
 
 
 def dataset_brief(data: Dataset) -> dict:

@@ -301,3 +301,19 @@ def test_demo_fit_reads_a_finished_run(main_out, capsys):
     assert str(run) in capsys.readouterr().out
     with pytest.raises(SystemExit, match="not a finished cqnas-train run"):
         demo_fit.main([str(main_out)])
+
+
+def test_parallel_launches_share_one_dataset_generation(tmp_path, capsys):
+    """Two launches at once (one per core, as the campaign runs) ask for the same uncached dataset: one
+    generates it, the other waits and reads it; neither deletes the other's half-written copy."""
+    from concurrent.futures import ThreadPoolExecutor
+    from types import SimpleNamespace
+
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    args = SimpleNamespace(cache=tmp_path, dataset_episodes=2, inprocess=False)  # cqnas-datagen subprocesses
+    with ThreadPoolExecutor(2) as pool:
+        first, second = pool.map(lambda _: common.dataset(args, TASK, "noisy", "state"), range(2))
+    assert first == second and capsys.readouterr().out.count("cqnas-datagen ...") == 1  # generated once
+    assert LeRobotDataset(first.repo_id, root=first.root).meta.total_episodes == 2
+    assert not list(tmp_path.glob(".tmp-*"))
