@@ -299,8 +299,47 @@ def test_demo_fit_reads_a_finished_run(main_out, capsys):
         if fit[part]["episodes"]:
             assert 0.0 <= fit[part]["coarse_disagree"] <= 1.0 and 0.0 <= fit[part]["action_gap"] <= 2.0
     assert str(run) in capsys.readouterr().out
-    with pytest.raises(SystemExit, match="not a finished cqnas-train run"):
+    with pytest.raises(SystemExit, match="neither a finished cqnas-train run"):
         demo_fit.main([str(main_out)])
+
+
+def test_demo_fit_reads_act_like_lerobot_acts(main_out):
+    """ACT's read-out equals a frame-by-frame reference: LeRobot's own select_action on one observation at a
+    time (a fresh queue each frame, so its first chunk action), scaled with the dataset's action min / max
+    and binned by hand."""
+    import torch
+    from lerobot.policies.act.modeling_act import ACTPolicy
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from experiments import demo_fit
+
+    (run,) = sorted(main_out.glob("runs/state/act/*/seed0"))
+    policy_dir = run / demo_fit.ACT_POLICY
+    table = demo_fit.act_table(policy_dir, bins=5)
+    data = demo_fit.act_training_data(policy_dir)
+    policy = ACTPolicy.from_pretrained(policy_dir).eval()
+    pre, post = make_pre_post_processors(policy.config, pretrained_path=str(policy_dir))
+    low, high = (np.asarray(data.meta_stats["action"][k], np.float64) for k in ("min", "max"))
+    start = 0
+    for ep, length in enumerate(data.episode_lengths):
+        differs, gaps = [], []
+        for t in range(start, start + length):
+            state = torch.from_numpy(data.states[t])
+            policy.reset()
+            with torch.no_grad():
+                a = post(policy.select_action(pre({"observation.state": state,
+                                                   "observation.environment_state": state})))  # fmt: skip
+            act = np.clip(2 * (a.numpy().ravel() - low) / (high - low) - 1, -1, 1)
+            demo = np.clip(2 * (data.actions[t] - low) / (high - low) - 1, -1, 1)
+            coarse = [np.minimum(np.floor((x + 1) / 2 * 5), 4) for x in (act, demo)]
+            differs.append(bool((coarse[0] != coarse[1]).any()))
+            gaps.append(np.abs(act - demo).mean())
+        start += length
+        assert table.disagree_fraction[ep] == pytest.approx(np.mean(differs))
+        assert table.action_gap_k0_mean[ep] == pytest.approx(np.mean(gaps), abs=1e-5)
+        assert table.success[ep] == bool(data.episode_success[ep])
+    (fit,) = demo_fit.main([str(run)])
+    assert fit["demos"]["episodes"] + fit["failed"]["episodes"] == len(data.episode_lengths)
 
 
 def test_parallel_launches_share_one_dataset_generation(tmp_path, capsys):
