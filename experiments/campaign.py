@@ -162,8 +162,9 @@ def report(records_by_noise: dict[str, list[dict]], records_dir: Path) -> dict:
             comps = comparisons(mine, task)
             result[f"{noise}/{task}"] = {"summary": rows, "comparisons": comps}
             lines += [f"## {task}, {noise} demos", "", common.markdown_table(rows), ""]
-            lines += ["| CQN-AS | vs | runs | IQM difference [95% CI] | P(improvement) [95% CI] |",
-                      "| --- | --- | --- | --- | --- |"]  # fmt: skip
+            if comps:  # none where the records hold no reference method (e.g. one method at a longer budget)
+                lines += ["| CQN-AS | vs | runs | IQM difference [95% CI] | P(improvement) [95% CI] |",
+                          "| --- | --- | --- | --- | --- |"]  # fmt: skip
             for c in comps:
                 d, p = c["iqm_diff"], c["p_improve"]
                 lines.append(f"| {_label(mine, c['a'])} | {_label(mine, c['b'])} | {c['n'][0]} + {c['n'][1]} | {d[0]:+.2f} [{d[1]:+.2f}, "
