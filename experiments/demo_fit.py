@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 ACT_POLICY = Path("train/checkpoints/last/pretrained_model")  # in a campaign ACT run folder
+SEQUENCE_STEPS = 4  # action gaps reported at k = 0..3 (the campaign's K; ACT's chunk is longer)
 
 
 def demo_fit(run_dir: Path, bins: int = 5) -> dict:
@@ -52,8 +53,16 @@ def demo_fit(run_dir: Path, bins: int = 5) -> dict:
             "episodes": len(rows),
             "coarse_disagree": float(rows.disagree_fraction.mean()) if len(rows) else float("nan"),
             "action_gap": float(rows.action_gap_k0_mean.mean()) if len(rows) else float("nan"),
+            "action_gap_by_k": [
+                float(rows[c].mean()) if len(rows) else float("nan") for c in _gap_columns(table)
+            ],
         }
     return out
+
+
+def _gap_columns(table) -> list[str]:
+    """action_gap_k<k>_mean for k = 0 .. SEQUENCE_STEPS - 1, as far as the policy predicts."""
+    return [c for k in range(SEQUENCE_STEPS) if (c := f"action_gap_k{k}_mean") in table]
 
 
 def _dataset(options: dict):
@@ -73,7 +82,7 @@ def act_training_data(policy_dir: Path):
 def act_table(policy_dir: Path, bins: int):
     """Per episode of ACT's training dataset (all of it, the failed episodes too): the share of steps whose
     first chunk action falls in another coarse bin than the demonstrated one in some dim, and the mean
-    action gap; the same columns as critic_probe.probe_table."""
+    action gap of chunk step k against the demo's step t + k; the columns of critic_probe.probe_table."""
     import numpy as np
     import pandas as pd
     import torch
@@ -87,30 +96,31 @@ def act_table(policy_dir: Path, bins: int):
     data = act_training_data(policy_dir)
     policy = ACTPolicy.from_pretrained(policy_dir).eval()
     pre, post = make_pre_post_processors(policy.config, pretrained_path=str(policy_dir))
+    steps = min(SEQUENCE_STEPS, policy.config.chunk_size)
     with torch.no_grad():  # the campaign's state ACT reads the state twice (environment_state is a copy)
-        first = [
-            post(policy.predict_action_chunk(pre({OBS_STATE: s, OBS_ENV_STATE: s}))[:, 0])
+        chunks = [
+            policy.predict_action_chunk(pre({OBS_STATE: s, OBS_ENV_STATE: s}))[:, :steps]
             for s in torch.tensor(data.states).split(256)
         ]
+    chunk = torch.stack([post(c) for c in torch.cat(chunks).unbind(1)], 1)  # [N, steps, D], env units
     stats = policy_stats(data)[ACTION]
     low, high = (torch.as_tensor(stats[k]) for k in ("min", "max"))
 
     def scaled(a: torch.Tensor) -> torch.Tensor:
         return (2 * (a - low) / (high - low) - 1).clamp(-1.0, 1.0)
 
-    act, demo = scaled(torch.cat(first).float()), scaled(torch.from_numpy(data.actions))
-    differs = (codec.encode(act, 1, bins)[0] != codec.encode(demo, 1, bins)[0]).any(-1).numpy()
-    gap = (act - demo).abs().mean(-1).numpy()
+    act, demo = scaled(chunk.float()), scaled(torch.from_numpy(data.actions))  # [N, steps, D], [N, D]
+    differs = (codec.encode(act[:, 0], 1, bins)[0] != codec.encode(demo, 1, bins)[0]).any(-1).numpy()
     episode = np.repeat(np.arange(len(data.episode_lengths)), data.episode_lengths)
-    frame = pd.DataFrame({"episode": episode, "differs": differs, "gap": gap}).groupby("episode").mean()
-    success = data.episode_success.astype(bool)
-    return pd.DataFrame(
-        {
-            "disagree_fraction": frame.differs.values,
-            "action_gap_k0_mean": frame.gap.values,
-            "success": success,
-        }
-    )
+    columns = {"episode": episode, "disagree_fraction": differs}
+    for k in range(steps):  # chunk step k at frame t against the demo's step t + k, inside the episode
+        inside = np.append(episode[k:], np.full(k, -1)) == episode
+        demo_k = torch.cat([demo[k:], demo.new_zeros(k, demo.shape[1])])
+        columns[f"action_gap_k{k}_mean"] = np.where(
+            inside, (act[:, k] - demo_k).abs().mean(-1).numpy(), np.nan
+        )
+    table = pd.DataFrame(columns).groupby("episode").mean().reset_index(drop=True)  # means skip the NaN
+    return table.assign(success=data.episode_success.astype(bool))
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
@@ -121,14 +131,16 @@ def main(argv: list[str] | None = None) -> list[dict]:
     p.add_argument("--bins", type=int, default=5, help="coarse bins for ACT's actions (the critics' B)")
     args = p.parse_args(argv)
     fits = [demo_fit(run, args.bins) for run in args.runs]
-    print("| run | successful demos: coarse bin differs / mean action gap | failed episodes: the same |")
-    print("| --- | --- | --- |")
+    print("| run | successful demos: coarse bin differs / mean action gap | failed episodes: the same "
+          "| successful demos: action gap at k = 0 / 1 / 2 / 3 |")  # fmt: skip
+    print("| --- | --- | --- | --- |")
     for f in fits:
         cells = [
             f"{f[k]['coarse_disagree']:.2f} / {f[k]['action_gap']:.3f} ({f[k]['episodes']})"
             for k in ("demos", "failed")
         ]
-        print(f"| {f['run']} | {cells[0]} | {cells[1]} |")
+        by_k = " / ".join(f"{g:.3f}" for g in f["demos"]["action_gap_by_k"])
+        print(f"| {f['run']} | {cells[0]} | {cells[1]} | {by_k} |")
     return fits
 
 

@@ -93,6 +93,7 @@ class CriticProbe:
         return self.decided_mismatch[:, 0] > 0
 
     def summary(self) -> dict:
+        gap = np.where(np.isnan(self.q_demo), np.nan, self.action_gap)  # NaN past the episode end
         return {
             "episode": self.episode,
             "frames": len(self.q_demo),
@@ -103,6 +104,8 @@ class CriticProbe:
             "tied_fraction": float(self.tied.mean()),
             "decided_disagree_fraction": float(self.disagrees_decided.mean()),
             "action_gap_k0_mean": float(self.action_gap[:, 0].mean()),
+            # later sequence steps, where the demonstration still has a step (what temporal ensembling mixes in)
+            **{f"action_gap_k{k}_mean": float(np.nanmean(gap[:, k])) for k in range(1, gap.shape[1])},
         }
 
 

@@ -52,6 +52,10 @@ def test_shapes_padding_and_return_to_go(policy_dir):
     expected = [sum(gamma**i * r[t + i] for i in range(t_len - t)) for t in range(t_len)]
     np.testing.assert_allclose(probe.mc_return, expected, rtol=1e-12)
     assert probe.summary()["frames"] == t_len and probe.episode == 11
+    # the gap at later sequence steps counts only the steps where the demonstration still has one
+    for j in range(1, k):
+        gaps = [np.abs(probe.greedy_action[t, j] - probe.demo_action[t, j]).mean() for t in range(t_len - j)]
+        assert probe.summary()[f"action_gap_k{j}_mean"] == pytest.approx(np.mean(gaps), rel=1e-5)
 
 
 def test_greedy_matches_the_acting_policy_and_dominates_at_level_0(policy_dir):

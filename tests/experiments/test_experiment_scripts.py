@@ -306,7 +306,7 @@ def test_demo_fit_reads_a_finished_run(main_out, capsys):
 def test_demo_fit_reads_act_like_lerobot_acts(main_out):
     """ACT's read-out equals a frame-by-frame reference: LeRobot's own select_action on one observation at a
     time (a fresh queue each frame, so its first chunk action), scaled with the dataset's action min / max
-    and binned by hand."""
+    and binned by hand; chunk step k against the demo k steps later, inside the episode only."""
     import torch
     from lerobot.policies.act.modeling_act import ACTPolicy
     from lerobot.policies.factory import make_pre_post_processors
@@ -320,26 +320,35 @@ def test_demo_fit_reads_act_like_lerobot_acts(main_out):
     policy = ACTPolicy.from_pretrained(policy_dir).eval()
     pre, post = make_pre_post_processors(policy.config, pretrained_path=str(policy_dir))
     low, high = (np.asarray(data.meta_stats["action"][k], np.float64) for k in ("min", "max"))
+
+    def scaled(a):
+        return np.clip(2 * (np.asarray(a, np.float64).ravel() - low) / (high - low) - 1, -1, 1)
+
     start = 0
     for ep, length in enumerate(data.episode_lengths):
-        differs, gaps = [], []
+        differs, gaps = [], {k: [] for k in range(4)}
         for t in range(start, start + length):
-            state = torch.from_numpy(data.states[t])
+            obs = pre({"observation.state": torch.from_numpy(data.states[t]),
+                       "observation.environment_state": torch.from_numpy(data.states[t])})  # fmt: skip
             policy.reset()
             with torch.no_grad():
-                a = post(policy.select_action(pre({"observation.state": state,
-                                                   "observation.environment_state": state})))  # fmt: skip
-            act = np.clip(2 * (a.numpy().ravel() - low) / (high - low) - 1, -1, 1)
-            demo = np.clip(2 * (data.actions[t] - low) / (high - low) - 1, -1, 1)
+                act = scaled(post(policy.select_action(obs)))
+                chunk = policy.predict_action_chunk(obs)[0]
+            demo = scaled(data.actions[t])
             coarse = [np.minimum(np.floor((x + 1) / 2 * 5), 4) for x in (act, demo)]
             differs.append(bool((coarse[0] != coarse[1]).any()))
-            gaps.append(np.abs(act - demo).mean())
+            for k in range(4):
+                if t + k < start + length:
+                    later = act if k == 0 else scaled(post(chunk[k][None]))
+                    gaps[k].append(np.abs(later - scaled(data.actions[t + k])).mean())
         start += length
         assert table.disagree_fraction[ep] == pytest.approx(np.mean(differs))
-        assert table.action_gap_k0_mean[ep] == pytest.approx(np.mean(gaps), abs=1e-5)
+        for k in range(4):
+            assert table[f"action_gap_k{k}_mean"][ep] == pytest.approx(np.mean(gaps[k]), abs=1e-5)
         assert table.success[ep] == bool(data.episode_success[ep])
     (fit,) = demo_fit.main([str(run)])
     assert fit["demos"]["episodes"] + fit["failed"]["episodes"] == len(data.episode_lengths)
+    assert len(fit["demos"]["action_gap_by_k"]) == 4
 
 
 def test_parallel_launches_share_one_dataset_generation(tmp_path, capsys):
