@@ -109,7 +109,7 @@ def act_table(policy_dir: Path, bins: int):
     def scaled(a: torch.Tensor) -> torch.Tensor:
         return (2 * (a - low) / (high - low) - 1).clamp(-1.0, 1.0)
 
-    act, demo = scaled(chunk.float()), scaled(torch.from_numpy(data.actions))  # [N, steps, D], [N, D]
+    act, demo = scaled(chunk.float()), scaled(torch.tensor(data.actions))  # [N, steps, D], [N, D]
     differs = (codec.encode(act[:, 0], 1, bins)[0] != codec.encode(demo, 1, bins)[0]).any(-1).numpy()
     episode = np.repeat(np.arange(len(data.episode_lengths)), data.episode_lengths)
     columns = {"episode": episode, "disagree_fraction": differs}
