@@ -1,8 +1,8 @@
 """How closely does a trained policy's action follow the demonstrations it was trained on? For each run
 folder: on the dataset's successful episodes (the demos the margin loss and BC see) and on its failed ones,
 the fraction of steps where the action's coarsest bin differs from the demonstrated one in some action dim,
-and the mean |action - demonstrated| at k = 0 (actions scaled to [-1, 1] with the dataset's min / max, as
-CQN-AS scales them). A policy that fits its demos this closely but acts far worse than BC fails
+and the mean |action - demonstrated| at k = 0, then at sequence steps k = 1..3 against the demo's step t + k
+(actions scaled to [-1, 1] with the dataset's min / max, as CQN-AS scales them). A policy that fits its demos this closely but acts far worse than BC fails
 closed-loop, not in fitting.
 
 - a cqnas-train run (train_config.json + policy/): the critic's greedy action
@@ -29,7 +29,8 @@ SEQUENCE_STEPS = 4  # action gaps reported at k = 0..3 (the campaign's K; ACT's 
 
 
 def demo_fit(run_dir: Path, bins: int = 5) -> dict:
-    """{"run", then per "demos" / "failed": episodes, coarse-bin disagreement, mean action gap at k = 0}."""
+    """{"run", then per "demos" / "failed": episodes, coarse-bin disagreement, mean action gap at k = 0 and
+    at every k up to SEQUENCE_STEPS}."""
     import torch
 
     torch.set_num_threads(1)
