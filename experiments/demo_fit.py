@@ -2,8 +2,8 @@
 folder: on the dataset's successful episodes (the demos the margin loss and BC see) and on its failed ones,
 the fraction of steps where the action's coarsest bin differs from the demonstrated one in some action dim,
 and the mean |action - demonstrated| at k = 0, then at sequence steps k = 1..3 against the demo's step t + k
-(actions scaled to [-1, 1] with the dataset's min / max, as CQN-AS scales them). A policy that fits its demos this closely but acts far worse than BC fails
-closed-loop, not in fitting.
+(actions scaled to [-1, 1] with the dataset's min / max, as CQN-AS scales them). A policy that fits its
+demos this closely but acts far worse than BC fails closed-loop, not in fitting.
 
 - a cqnas-train run (train_config.json + policy/): the critic's greedy action
   (cqnas_lerobot.analysis.critic_probe does the read-out; the notebook draws it per step);

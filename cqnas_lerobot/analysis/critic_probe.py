@@ -103,9 +103,9 @@ class CriticProbe:
             "disagree_fraction": float(self.disagrees.mean()),
             "tied_fraction": float(self.tied.mean()),
             "decided_disagree_fraction": float(self.disagrees_decided.mean()),
-            "action_gap_k0_mean": float(self.action_gap[:, 0].mean()),
-            # later sequence steps, where the demonstration still has a step (what temporal ensembling mixes in)
-            **{f"action_gap_k{k}_mean": float(np.nanmean(gap[:, k])) for k in range(1, gap.shape[1])},
+            # per sequence step k, where the demonstration still has a step (k = 0 always has one; later k are
+            # what temporal ensembling mixes in)
+            **{f"action_gap_k{k}_mean": float(np.nanmean(gap[:, k])) for k in range(gap.shape[1])},
         }
 
 
