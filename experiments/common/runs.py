@@ -6,6 +6,8 @@ import json
 import shlex
 from pathlib import Path
 
+from filelock import FileLock, Timeout
+
 from experiments.common.act import train_act
 from experiments.common.cqnas import cqnas_args, train_cqnas
 from experiments.common.datasets import dataset_ref
@@ -45,27 +47,53 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
             results.append(record)
             print(f"{tag}: the same run as {reused[0]}", flush=True)
             continue
-        print(f"{tag}: running ...", flush=True)
-        fn = train_fn or (train_act if run.method.kind == "act" else train_cqnas)
-        failed = path.with_name(path.stem + ".failed.txt")
-        try:
-            record = fn(args, run, run_dir)
-        except Exception as err:  # recorded (not fatal to the other runs), retried on the next invocation
-            write_text(failed, f"{type(err).__name__}: {err}\n")
-            print(f"{tag}: FAILED ({type(err).__name__}: {str(err)[:2000]}); see {failed}", flush=True)
+        try:  # held until the record is written
+            claim = _lock(run_dir).acquire()
+        except Timeout:
+            print(f"{tag}: skipped, another launch is running it (holds {run_dir}.lock)", flush=True)
             continue
-        failed.unlink(missing_ok=True)
-        cell = {"setting": run.setting, "method": run.method.name, "label": run.method.label}
-        record = {**cell, "task": run.task, "seed": run.seed, "obs": run.obs, "noise": run.noise, **record}
-        write_json(path, record)
-        if kept is not None:
-            write_json(kept, record)
-        results.append(record)
-        print(
-            f"{tag}: final success {record.get('final_success')} ({record.get('wall_s') or 0:.0f} s)",
-            flush=True,
-        )
+        with claim:
+            if path.exists():  # the other launch finished it between our check and the claim
+                record = json.loads(path.read_text())
+            else:
+                record = _train(args, run, path, kept, tag, train_fn or _default_train(run))
+        if record is not None:
+            results.append(record)
     return results
+
+
+def _default_train(run: Run):
+    return train_act if run.method.kind == "act" else train_cqnas
+
+
+def _train(args, run: Run, path: Path, kept: Path | None, tag: str, fn) -> dict | None:
+    """Train one cell and write its record (out/ and records/); None if it failed (written beside it)."""
+    _, run_dir = run_paths(args.out, run)
+    print(f"{tag}: running ...", flush=True)
+    failed = path.with_name(path.stem + ".failed.txt")
+    try:
+        record = fn(args, run, run_dir)
+    except Exception as err:  # recorded (not fatal to the other runs), retried on the next invocation
+        write_text(failed, f"{type(err).__name__}: {err}\n")
+        print(f"{tag}: FAILED ({type(err).__name__}: {str(err)[:2000]}); see {failed}", flush=True)
+        return None
+    failed.unlink(missing_ok=True)
+    cell = {"setting": run.setting, "method": run.method.name, "label": run.method.label}
+    record = {**cell, "task": run.task, "seed": run.seed, "obs": run.obs, "noise": run.noise, **record}
+    write_json(path, record)
+    if kept is not None:
+        write_json(kept, record)
+    print(
+        f"{tag}: final success {record.get('final_success')} ({record.get('wall_s') or 0:.0f} s)", flush=True
+    )
+    return record
+
+
+def _lock(run_dir: Path) -> FileLock:
+    """The run folder's lock (non-blocking): the same cell launched twice (two terminals, a queue and a hand
+    launch) would otherwise resume one checkpoint from two processes and corrupt it."""
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    return FileLock(f"{run_dir}.lock", timeout=0)
 
 
 def run_records(folder: Path):

@@ -365,3 +365,28 @@ def test_parallel_launches_share_one_dataset_generation(tmp_path, capsys):
     assert first == second and capsys.readouterr().out.count("cqnas-datagen ...") == 1  # generated once
     assert LeRobotDataset(first.repo_id, root=first.root).meta.total_episodes == 2
     assert not list(tmp_path.glob(".tmp-*"))
+
+
+def test_a_cell_launched_twice_runs_once(tmp_path, capsys):
+    """The same cell launched again while it trains (a queue and a hand launch) is skipped, not resumed from
+    the same checkpoint by a second process; the first launch's record is the only one."""
+    from types import SimpleNamespace
+
+    args = SimpleNamespace(out=tmp_path / "out", records=tmp_path / "records")
+    run = common.Run("state", common.Method("cqnas_k4", "CQN-AS K=4"), TASK, seed=0)
+    trained = []
+
+    def second_launch(args_, run_, run_dir):
+        trained.append("second")
+        return {"final_success": 0.0}
+
+    def first_launch(args_, run_, run_dir):
+        trained.append("first")
+        assert common.execute(args, [run], train_fn=second_launch) == []  # while the first one trains
+        return {"final_success": 0.5}
+
+    assert [r["final_success"] for r in common.execute(args, [run], train_fn=first_launch)] == [0.5]
+    assert trained == ["first"]
+    assert "skipped, another launch is running it" in capsys.readouterr().out
+    assert common.execute(args, [run], train_fn=second_launch)[0]["final_success"] == 0.5  # done already
+    assert trained == ["first"]
