@@ -390,3 +390,58 @@ def test_a_cell_launched_twice_runs_once(tmp_path, capsys):
     assert "skipped, another launch is running it" in capsys.readouterr().out
     assert common.execute(args, [run], train_fn=second_launch)[0]["final_success"] == 0.5  # done already
     assert trained == ["first"]
+
+
+def test_closed_loop_fit_replays_the_runs_evaluation(main_out, tmp_path):
+    """closed_loop_fit rolls out the very episodes the project's evaluation runs (same env, seeds and acting):
+    its executed-action gap equals one computed by hand along evaluate()'s own rollout, with the expert read
+    through the vector env; the demo-state and nearest-demo numbers equal brute-force references."""
+    import torch
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
+    from cqnas_lerobot.envs.metaworld_env import MetaWorldEnv
+    from cqnas_lerobot.envs.vector import make_vector_env
+    from cqnas_lerobot.policy import CQNASPolicy
+    from cqnas_lerobot.train.evaluate import evaluate
+    from cqnas_lerobot.train.rollout import Actor
+    from experiments import closed_loop_fit
+
+    run = next(p.parent for p in sorted(main_out.glob("runs/state/cqn/*/seed0/policy")))
+    (fit,) = closed_loop_fit.main([str(run), "--episodes", "2", "--records", str(tmp_path)])
+    assert json.loads(next(tmp_path.glob("*.json")).read_text())["success_rate"] == fit["success_rate"]
+
+    policy = CQNASPolicy.from_pretrained(run / "policy").eval()
+    pre, post = make_pre_post_processors(policy.config, pretrained_path=str(run / "policy"))
+    env = json.loads((run / "train_config.json").read_text())["env"]
+    envs = make_vector_env(1, False, **CQNASMetaWorldEnvConfig(task=env["task"], episode_length=env["episode_length"],
+                                                               obs_type="state", state_type="full").gym_kwargs)  # fmt: skip
+    executed, expert = [], []
+
+    class Recording(Actor):
+        def __call__(self, obs, explore, tasks=None):
+            expert.append(np.stack(envs.call("expert_action"))[0])
+            executed.append(super().__call__(obs, explore, tasks)[0])
+            return executed[-1][None]
+
+    torch.manual_seed(0)  # as closed_loop_fit (a tiny critic breaks ties between equal bins at random)
+    result = evaluate(Recording(policy, pre, post), envs, 2, closed_loop_fit.EVAL_SEED)
+    envs.close()
+    assert [e["length"] for e in fit["per_episode"]] == result["lengths"]
+    assert [e["success"] for e in fit["per_episode"]] == result["successes"]
+    gap = np.abs(np.stack(executed) - np.stack(expert))
+    assert fit["closed_loop"]["all"]["executed_gap"]["xyz"] == pytest.approx(gap[:, :3].mean(), abs=1e-6)
+    assert fit["closed_loop"]["all"]["executed_gap"]["gripper"] == pytest.approx(gap[:, 3].mean(), abs=1e-6)
+
+    data = closed_loop_fit.Acting(run).data  # the demos' actions against the expert on their stored states
+    scripted = MetaWorldEnv(env["task"], obs_type="state").expert
+    demo = [t for t, ok in enumerate(np.repeat(data.episode_success, data.episode_lengths)) if ok]
+    if demo:
+        ref = np.mean([np.abs(data.actions[t][:3] - np.clip(scripted.get_action(data.states[t]), -1, 1)[:3])
+                       for t in demo])  # fmt: skip
+        assert fit["on_demo_states"]["demo_action_gap"]["xyz"] == pytest.approx(ref, abs=1e-5)
+
+    rng = np.random.default_rng(0)
+    states, reference, scale = rng.normal(size=(7, 5)), rng.normal(size=(11, 5)), rng.uniform(0.5, 2, size=5)
+    brute = [min(np.sqrt((((s - r) / scale) ** 2).sum()) for r in reference) for s in states]
+    np.testing.assert_allclose(closed_loop_fit.nearest_distance(states, reference, scale), brute, rtol=1e-9)
