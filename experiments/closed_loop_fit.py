@@ -59,24 +59,27 @@ class Acting:
             from lerobot.policies.act.modeling_act import ACTPolicy
 
             policy_dir, self.copy_env_state = run_dir / ACT_POLICY, True
-            self.policy = ACTPolicy.from_pretrained(policy_dir).eval()
-            self.data = act_training_data(policy_dir)
-            record = json.loads(run_dir.with_suffix(".json").read_text())  # the campaign's record of the run
+            record_path = run_dir.with_suffix(".json")  # the campaign's record of the run: task, eval command
+            if not record_path.is_file():
+                raise SystemExit(f"closed_loop_fit: {record_path} is missing: pass an ACT run folder the campaign "
+                                 "wrote (its seed<N>.json beside it names the task and episode length)")  # fmt: skip
+            record = json.loads(record_path.read_text())
             length = re.search(r"--env\.episode_length=(\d+)", record["command"])
             self.task, self.episode_length = record["task"], int(length.group(1)) if length else 200
+            self.policy = ACTPolicy.from_pretrained(policy_dir).eval()
+            self.data = act_training_data(policy_dir)
         elif (run_dir / "policy").is_dir() and (run_dir / "train_config.json").is_file():
             from cqnas_lerobot.policy import CQNASPolicy
 
             policy_dir, self.copy_env_state = run_dir / "policy", False
-            self.policy = CQNASPolicy.from_pretrained(policy_dir).eval()
             config = json.loads((run_dir / "train_config.json").read_text())
-            self.data = _dataset(config["dataset"])
+            env_type = config["env"].get("type", "")
+            if "metaworld" not in env_type:  # the reference is Meta-World's scripted expert
+                raise SystemExit(f"closed_loop_fit: {run_dir} ran on env.type={env_type}, not Meta-World "
+                                 "(cqnas_metaworld): there is no scripted expert to compare with")  # fmt: skip
             self.task, self.episode_length = config["env"]["task"], config["env"]["episode_length"]
-            if "metaworld" not in config["env"].get(
-                "type", ""
-            ):  # the reference is Meta-World's scripted expert
-                raise SystemExit(f"closed_loop_fit: {run_dir} ran on env.type={config['env'].get('type')}, "
-                                 "not Meta-World (cqnas_metaworld): there is no scripted expert to compare with")  # fmt: skip
+            self.policy = CQNASPolicy.from_pretrained(policy_dir).eval()
+            self.data = _dataset(config["dataset"])
         else:
             raise SystemExit(
                 f"closed_loop_fit: {run_dir} is neither a finished cqnas-train run nor an ACT run"
