@@ -8,9 +8,10 @@ Runs every (noise, task, method, seed) cell of experiments/main_comparison.py at
 evaluation every EVAL_FREQ env steps (so each run is a learning curve), and keeps every finished run's small
 JSON record under --records (default results/campaign/<noise>/, committed): a run whose record exists is not
 run again, so the campaign continues on a fresh clone, on another machine, where the last session stopped.
-Then per (task, noise): IQM final success with 95% stratified bootstrap CIs, the IQM differences CQN-AS - ACT
-and CQN-AS - CQN with CIs and the probability of improvement (rliable), learning curves with 95% bands,
-performance profiles, and wall-clock per run; written to <records>/../summary.md and plots.
+Then per (task, noise): IQM final success with 95% stratified bootstrap CIs, the IQM differences CQN-AS - ACT,
+CQN-AS - CQN and CQN-AS - its K=1 ablation with CIs and the probability of improvement (rliable), learning
+curves with 95% bands, performance profiles, and wall-clock per run; written to <records>/../summary.md and
+plots.
 """
 
 from __future__ import annotations
@@ -34,8 +35,8 @@ OFFLINE_STEPS = 300
 ONLINE_STEPS = 10_000
 EVAL_FREQ = 1000  # env steps between evaluations
 EVAL_EPISODES = 20
-CQNAS = ["cqnas_k4", "cqnas_k16"]  # compared against the two references below
-REFERENCES = ["act", "cqn"]
+CQNAS = ["cqnas_k4", "cqnas_k16"]  # compared against the two baselines and the ablation below
+REFERENCES = ["act", "cqn", "cqnas_k1"]  # K=1: the same critic without the action sequence
 
 
 def parse(argv):

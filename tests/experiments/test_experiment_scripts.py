@@ -232,22 +232,23 @@ def test_campaign_keeps_records_and_continues_from_them(tmp_path, cache):
     from experiments import campaign
 
     records = tmp_path / "records"
-    argv = ["--seeds", "1", "--tasks", TASK, "--noises", "noisy", "--methods", "cqnas_k4", "cqn",
+    argv = ["--seeds", "1", "--tasks", TASK, "--noises", "noisy", "--methods", "cqnas_k4", "cqn", "cqnas_k1",
             "--offline_steps", "5", "--online_steps", "10", "--eval_freq", "5", "--eval_episodes", "1",
             "--records", str(records)]  # fmt: skip
     passthrough = ["--pass", "--dataset_episodes", "3", "--cache", str(cache), *TINY_CQNAS, "--inprocess"]
     result = campaign.main([*argv, "--out", str(tmp_path / "out1"), *passthrough])
     kept = sorted(records.glob("noisy/runs/*/*/*/seed0.json"))
-    assert len(kept) == 2
+    assert len(kept) == 3
     curve = json.loads(kept[0].read_text())["curve"]
     assert [e["env_step"] for e in curve if e["phase"] == "online"] == [5, 10]  # a learning curve
-    (comp,) = result[f"noisy/{TASK}"]["comparisons"]
-    assert comp["a"] == "cqnas_k4" and comp["b"] == "cqn" and len(comp["iqm_diff"]) == 3
+    comps = result[f"noisy/{TASK}"]["comparisons"]  # against the CQN baseline and the K=1 ablation
+    assert [(c["a"], c["b"]) for c in comps] == [("cqnas_k4", "cqn"), ("cqnas_k4", "cqnas_k1")]
+    assert all(len(c["iqm_diff"]) == 3 for c in comps)
     assert (records / f"curves_noisy_{TASK}.png").stat().st_size > 5_000
     assert (records / "profiles_noisy.png").stat().st_size > 5_000
     with nothing_runs():
         campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough])
-    assert len(sorted((tmp_path / "out2").glob("noisy/runs/*/*/*/seed0.json"))) == 2
+    assert len(sorted((tmp_path / "out2").glob("noisy/runs/*/*/*/seed0.json"))) == 3
     # a launch for another noise keeps this noise's tables in the summary (a one-cell launch rewrites it)
     result = campaign.main(["--report_only", "--noises", "very_noisy", "--records", str(records)])
     assert f"noisy/{TASK}" in result and f"## {TASK}, noisy demos" in (records / "summary.md").read_text()
