@@ -133,10 +133,9 @@ def rollout(acting: Acting, episodes: int) -> tuple[dict[str, np.ndarray], list[
         success, t, done = False, 0, False
         while not done:
             state = np.asarray(obs["agent_pos"], np.float32)
+            fresh = acting.fresh(state[None])[0]  # before act(): the history does not hold this frame yet
             action = acting.act(state)
-            for key, value in zip(
-                steps, (state, env.expert_action(), acting.fresh(state[None])[0], action, t, i)
-            ):
+            for key, value in zip(steps, (state, env.expert_action(), fresh, action, t, i)):
                 steps[key].append(value)
             obs, _, terminated, truncated, info = env.step(action)
             success, t, done = success or info["is_success"], t + 1, terminated or truncated
