@@ -56,7 +56,7 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
             if path.exists():  # the other launch finished it between our check and the claim
                 record = json.loads(path.read_text())
             else:
-                record = _train(args, run, path, kept, tag, train_fn or _default_train(run))
+                record = _train(args, run, run_dir, path, kept, tag, train_fn or _default_train(run))
         if record is not None:
             results.append(record)
     return results
@@ -66,9 +66,8 @@ def _default_train(run: Run):
     return train_act if run.method.kind == "act" else train_cqnas
 
 
-def _train(args, run: Run, path: Path, kept: Path | None, tag: str, fn) -> dict | None:
+def _train(args, run: Run, run_dir: Path, path: Path, kept: Path | None, tag: str, fn) -> dict | None:
     """Train one cell and write its record (out/ and records/); None if it failed (written beside it)."""
-    _, run_dir = run_paths(args.out, run)
     print(f"{tag}: running ...", flush=True)
     failed = path.with_name(path.stem + ".failed.txt")
     try:
