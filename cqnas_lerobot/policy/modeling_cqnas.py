@@ -43,7 +43,9 @@ class CQNASPolicy(PreTrainedPolicy):
                              self.atoms, c.feature_dim, c.hidden_dim, c.use_dueling, c.image_mlp_layers,
                              gru=c.critic == "action_sequence")  # fmt: skip
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self._updates = 0  # optimizer steps seen by update() (target update period)
+        # Optimizer steps seen by update(): saved with the weights, so lerobot-train --resume goes on with
+        # the target-update schedule (hard copies every N updates) where the checkpoint left it.
+        self.register_buffer("update_count", torch.zeros((), dtype=torch.long))
         # torch.compile of the update's loss graph and of the greedy chunk (acting); eager by default.
         self._compute_losses = (
             torch.compile(self.compute_losses) if c.use_torch_compile else self.compute_losses
@@ -92,8 +94,8 @@ class CQNASPolicy(PreTrainedPolicy):
     def update(self) -> None:
         """Polyak update of the target critic every `critic_target_update_freq` optimizer steps;
         lerobot-train calls it after every optimizer step."""
-        self._updates += 1
-        if self._updates % self.config.critic_target_update_freq:
+        self.update_count += 1
+        if int(self.update_count) % self.config.critic_target_update_freq:
             return
         online = [p.data for p in self.critic.parameters()]
         target = [p.data for p in self.critic_target.parameters()]

@@ -245,6 +245,7 @@ class Trainer(OnlinePhase):
 
         weights = load_file(checkpoint / ckpt.PRETRAINED_DIR / "model.safetensors")
         missing, unexpected = self.policy.load_state_dict(weights, strict=False)
+        missing = [k for k in missing if k != "update_count"]  # checkpoints from before it was saved
         if missing or unexpected:
             raise RuntimeError(
                 f"checkpoint {checkpoint} does not fit: missing {missing}, unexpected {unexpected}"
@@ -254,7 +255,7 @@ class Trainer(OnlinePhase):
         ckpt.restore_rng_state(train_state["rng"], self.rng)
         self.state = train_state["state"]
         # the target-update schedule (hard copies every N updates) goes on from here
-        self.policy._updates = self.state["update"]
+        self.policy.update_count.fill_(self.state["update"])
         self.replay.online = buffer_from_arrays(self.replay.offline, arrays)
         self.replay.buffers = (self.replay.offline, self.replay.online)
         self._own_random_streams()

@@ -71,6 +71,21 @@ def test_hard_target_copy_every_n_updates():
             assert torch.equal(t, last_copy) and not torch.equal(t, p)
 
 
+def test_target_copy_schedule_survives_save_and_load(tmp_path):
+    """lerobot-train --resume rebuilds the policy from the checkpoint's weights: the next hard copy must
+    come when the saved run's schedule says (here at update 3, two updates before the save)."""
+    cfg = make_config(image=False, critic_target_tau=1.0, critic_target_update_freq=3)
+    policy = CQNASPolicy(cfg)
+    policy.update(), policy.update()
+    policy.save_pretrained(tmp_path)
+    resumed = CQNASPolicy.from_pretrained(tmp_path)
+    p, t = next(resumed.critic.parameters()), next(resumed.critic_target.parameters())
+    with torch.no_grad():
+        p.add_(1.0)
+    resumed.update()
+    assert int(resumed.update_count) == 3 and torch.equal(t, p)
+
+
 def test_cqn_critic_is_the_authors_mlp_not_the_k1_ablation():
     """critic='cqn': no GRU, no step input, ~5x less work than the K = 1 ablation at equal sizes."""
     from torch.utils.flop_counter import FlopCounterMode
