@@ -73,7 +73,8 @@ def test_hard_target_copy_every_n_updates():
 
 def test_target_copy_schedule_survives_save_and_load(tmp_path):
     """lerobot-train --resume rebuilds the policy from the checkpoint's weights: the next hard copy must
-    come when the saved run's schedule says (here at update 3, two updates before the save)."""
+    come when the saved run's schedule says: copies every 3 updates, 2 made before the save, so the first
+    update after loading copies."""
     cfg = make_config(image=False, critic_target_tau=1.0, critic_target_update_freq=3)
     policy = CQNASPolicy(cfg)
     policy.update(), policy.update()
