@@ -12,6 +12,7 @@ from cqnas_lerobot.data.labels import LabelRule
 BACKUPS = ("one_step", "n_step", "chunked")
 CRITICS = ("action_sequence", "cqn")
 ACTING_CRITICS = ("target", "online")
+PADDED_STEPS = ("train", "mask")
 EXECUTIONS = ("temporal_ensemble", "open_loop", "first_action")
 
 
@@ -60,6 +61,9 @@ class CQNASConfig(PreTrainedConfig):
             hard copy every 100 updates).
         critic_target_update_freq: Optimizer steps between target updates (1: every step, the paper).
         acting_critic: Critic that acts (explores and evaluates): "target" (the authors' code) or "online".
+        padded_steps: Sequence steps past the episode end (filled with the episode's last action): "train"
+            (the authors' code: every loss covers all K steps, so heads k > 0 also learn where the reward
+            is) or "mask" (left out of every loss; this project's earlier behaviour, the campaign's runs).
         optimizer_lr, optimizer_weight_decay, optimizer_grad_clip_norm: AdamW preset (clip 0 = off).
         exploration_std: Gaussian noise on executed (normalised) actions when exploration is switched on.
         execution: How select_action runs sequences: "temporal_ensemble" (paper), "open_loop" (query every
@@ -118,6 +122,7 @@ class CQNASConfig(PreTrainedConfig):
     critic: str = "action_sequence"
     critic_target_update_freq: int = 1
     acting_critic: str = "target"
+    padded_steps: str = "train"
 
     optimizer_lr: float = 5e-5
     optimizer_weight_decay: float = 0.1
@@ -187,6 +192,8 @@ class CQNASConfig(PreTrainedConfig):
             )
         if self.acting_critic not in ACTING_CRITICS:
             raise ValueError(f"`acting_critic` must be one of {ACTING_CRITICS}, got {self.acting_critic!r}.")
+        if self.padded_steps not in PADDED_STEPS:
+            raise ValueError(f"`padded_steps` must be one of {PADDED_STEPS}, got {self.padded_steps!r}.")
         if self.critic_target_update_freq < 1:
             raise ValueError(
                 f"`critic_target_update_freq` must be >= 1, got {self.critic_target_update_freq}."

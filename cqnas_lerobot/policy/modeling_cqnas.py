@@ -114,8 +114,9 @@ class CQNASPolicy(PreTrainedPolicy):
         action = batch[bl.ACTION].clamp(-1.0, 1.0)  # [N, K, D]
         idx = codec.encode(action, cfg.levels, cfg.bins).movedim(0, 1)  # [N, L, K, D]
         prev = codec.previous_level_actions(idx.movedim(1, 0), cfg.bins).movedim(0, 1)
-        pad = batch.get(bl.ACTION + bl.PAD_SUFFIX)  # steps past the episode end are masked out
-        valid = torch.ones_like(action[..., 0]) if pad is None else (~pad.bool()).float()
+        pad = batch.get(bl.ACTION + bl.PAD_SUFFIX)  # steps past the episode end (last action repeated)
+        masked = pad is not None and cfg.padded_steps == "mask"
+        valid = (~pad.bool()).float() if masked else torch.ones_like(action[..., 0])
         weight = valid[:, None, :, None].expand_as(idx).float()  # over [N, L, K, D]
         demo = self.demo_flags(batch).float()
 

@@ -120,6 +120,29 @@ def test_acting_critic_target_or_online():
     assert torch.equal(policy.predict_action_chunk(obs), online_q)
 
 
+@pytest.mark.parametrize("padded_steps", ["train", "mask"])
+def test_padded_sequence_steps_trained_as_the_authors_or_masked(padded_steps):
+    """Steps past the episode end hold the last action. The authors train every head on them (so the heads k > 0
+    also see the success at the episode end); "mask" leaves them out of every loss."""
+    policy = CQNASPolicy(make_config(image=False, action_sequence=3, padded_steps=padded_steps)).eval()
+    with torch.no_grad():  # an untrained head scores every bin alike
+        policy.critic.advantage.head.weight.normal_()
+    batch = make_batch(policy.config)
+    batch[bl.ACTION + bl.PAD_SUFFIX][:, 1:] = True  # every sample ends after its first step
+    changed = {k: v.clone() for k, v in batch.items()}
+    changed[bl.ACTION][:, 2] = -changed[bl.ACTION][:, 2]  # what the padded step k = 2 holds
+    loss, info = policy.forward(batch)
+    changed_loss, changed_info = policy.forward(changed)
+    if padded_steps == "train":
+        assert changed_info["td_loss"] != info["td_loss"]
+        assert changed_info["margin_loss"] != info["margin_loss"]
+    else:
+        assert changed_loss.item() == loss.item()
+        assert all(changed_info[k] == info[k] for k in ("td_loss", "margin_loss", "dominance_loss"))
+    with pytest.raises(ValueError, match="padded_steps"):
+        make_config(padded_steps="drop")
+
+
 def test_acting_state_survives_an_interrupting_evaluation():
     """An evaluation in the middle of an online episode must not wipe its frame history and ensemble."""
     cfg = make_config(image=False, frame_stack=3, action_sequence=4)
