@@ -179,27 +179,27 @@ class CQNASConfig(PreTrainedConfig):
             raise ValueError(
                 f"C51 needs `atoms` >= 2 and `v_max` > `v_min`, got {self.atoms}, [{self.v_min}, {self.v_max}]."
             )
-        if self.backup not in BACKUPS:
-            raise ValueError(f"`backup` must be one of {BACKUPS}, got {self.backup!r}.")
+        choices = {
+            "backup": BACKUPS,
+            "critic": CRITICS,
+            "acting_critic": ACTING_CRITICS,
+            "padded_steps": PADDED_STEPS,
+            "execution": EXECUTIONS,
+        }
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"`{name}` must be one of {allowed}, got {getattr(self, name)!r}.")
         if self.backup == "n_step" and self.n_step < 1:
             raise ValueError(f"`n_step` must be >= 1 for backup='n_step', got {self.n_step}.")
-        if self.critic not in CRITICS:
-            raise ValueError(f"`critic` must be one of {CRITICS}, got {self.critic!r}.")
         if self.critic == "cqn" and self.action_sequence != 1:
             raise ValueError(
                 f"critic='cqn' evaluates single actions: set action_sequence=1 (got {self.action_sequence}), "
                 "or critic='action_sequence' for CQN-AS."
             )
-        if self.acting_critic not in ACTING_CRITICS:
-            raise ValueError(f"`acting_critic` must be one of {ACTING_CRITICS}, got {self.acting_critic!r}.")
-        if self.padded_steps not in PADDED_STEPS:
-            raise ValueError(f"`padded_steps` must be one of {PADDED_STEPS}, got {self.padded_steps!r}.")
         if self.critic_target_update_freq < 1:
             raise ValueError(
                 f"`critic_target_update_freq` must be >= 1, got {self.critic_target_update_freq}."
             )
-        if self.execution not in EXECUTIONS:
-            raise ValueError(f"`execution` must be one of {EXECUTIONS}, got {self.execution!r}.")
         if not 0.0 < self.critic_target_tau <= 1.0:
             raise ValueError(f"`critic_target_tau` must be in (0, 1], got {self.critic_target_tau}.")
         if not 0.0 < self.gamma <= 1.0:

@@ -139,8 +139,6 @@ def test_padded_sequence_steps_trained_as_the_authors_or_masked(padded_steps):
     else:
         assert changed_loss.item() == loss.item()
         assert all(changed_info[k] == info[k] for k in ("td_loss", "margin_loss", "dominance_loss"))
-    with pytest.raises(ValueError, match="padded_steps"):
-        make_config(padded_steps="drop")
 
 
 def test_acting_state_survives_an_interrupting_evaluation():
@@ -291,6 +289,8 @@ def test_config_delta_indices_and_validation():
         make_config(backup="two_step")
     with pytest.raises(ValueError, match="execution"):
         make_config(execution="closed_loop")
+    with pytest.raises(ValueError, match="padded_steps"):
+        make_config(padded_steps="drop")
     cfg = make_config()
     cfg.output_features = {}
     with pytest.raises(ValueError, match="action"):
