@@ -155,16 +155,9 @@ class EpisodeBuffer:
         if len(actions) != n or len(rewards) != n or (states is not None and len(states) != n):
             raise ValueError(f"arrays have {len(actions)} rows but the episodes need {n}")
         images = dict(images or {})
-        buf = cls(
-            frame_stack,
-            action_sequence,
-            horizon,
-            action_dim=actions.shape[1],
-            state_dim=None if states is None else states.shape[1],
-            image_shapes={k: v.shape[1:] for k, v in images.items()},
-            state_key=state_key,
-            capacity=1,
-        )
+        buf = cls(frame_stack, action_sequence, horizon, action_dim=actions.shape[1], state_key=state_key,
+                  state_dim=None if states is None else states.shape[1],
+                  image_shapes={k: v.shape[1:] for k, v in images.items()}, capacity=1)  # fmt: skip
         buf._states = None if states is None else np.ascontiguousarray(states, dtype=np.float32)
         buf._actions = np.ascontiguousarray(actions, dtype=np.float32)
         buf._rewards = np.ascontiguousarray(rewards, dtype=np.float32)

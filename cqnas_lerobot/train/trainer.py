@@ -55,16 +55,12 @@ from cqnas_lerobot.train.stopping import checkpoint_on_error
 log = logging.getLogger("cqnas-train")
 
 
+LABEL_FIELDS = "success_from success_threshold reward_from success_key reward_key require_demos".split()
+
+
 def copy_label_rule(dataset_cfg, policy_cfg) -> None:
     """The exported policy records how its data was labelled (the same fields label lerobot-train batches)."""
-    for name in (
-        "success_from",
-        "success_threshold",
-        "reward_from",
-        "success_key",
-        "reward_key",
-        "require_demos",
-    ):
+    for name in LABEL_FIELDS:
         setattr(policy_cfg, name, getattr(dataset_cfg, name))
     policy_cfg.success_episodes = list(dataset_cfg.success_episodes)
 
@@ -85,9 +81,8 @@ class Trainer(OnlinePhase):
             cpu=pcfg.device == "cpu",
         )
         self.is_main = self.accelerator.is_main_process
-        init_logging(
-            accelerator=self.accelerator
-        )  # INFO on the main process's console (lerobot-train's setup)
+        # INFO on the main process's console (lerobot-train's setup)
+        init_logging(accelerator=self.accelerator)
         # The env's processors and episode rules are lerobot-eval's, whatever --env.type (lerobot_envs.py).
         self.env_pre, self.env_post = env_processors(cfg.env, pcfg)
         self.envs = self.eval_envs = None
