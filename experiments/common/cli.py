@@ -66,10 +66,16 @@ def parse_args(
 
 
 def parse_seeds(text: str) -> list[int]:
+    """`N` -> seeds 0..N-1; `a,b,...` -> those seeds (`2,` is seed 2 alone). No seed at all is refused."""
     text = str(text).strip()
-    if "," in text:
-        return [int(s) for s in text.split(",") if s.strip()]
-    return list(range(int(text)))
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()] if "," in text else list(range(int(text)))
+    except ValueError:
+        seeds = None
+    if not seeds or min(seeds) < 0:
+        raise SystemExit(f"--seeds {text!r}: runs no seed; give a count N >= 1 (seeds 0..N-1) or a list, "
+                         "e.g. 0,3,4 (seed 0 alone: 0,)")  # fmt: skip
+    return seeds
 
 
 def parse_overrides(items: list[str]) -> dict[str, str]:

@@ -223,6 +223,10 @@ def test_statistics_helpers():
     assert gap == pytest.approx(iqm) and low <= gap <= high
     assert np.isnan(common.iqm_ci([], "final_success")[0])
     assert common.parse_seeds("3") == [0, 1, 2] and common.parse_seeds("0,4") == [0, 4]
+    assert common.parse_seeds("0,") == [0]
+    for no_seed in ("0", "", "-1,", "two"):  # `--seeds 0` meant seed 0 but ran nothing, silently
+        with pytest.raises(SystemExit, match="--seeds .*runs no seed"):
+            common.parse_seeds(no_seed)
     assert common.parse_overrides(["--a.b=1", "c=x=y"]) == {"a.b": "1", "c": "x=y"}
 
 
