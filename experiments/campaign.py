@@ -28,7 +28,7 @@ from experiments import common, main_comparison  # noqa: E402
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 5
-TASKS = ["push-v3", "pick-place-v3"]  # drawer-open-v3 when it fits
+TASKS = ["push-v3", "pick-place-v3"]  # not drawer-open-v3: every method at the ceiling there (README)
 NOISES = ["noisy", "very_noisy"]
 METHODS = ["cqnas_k4", "cqnas_k16", "cqn", "cqnas_k1", "act"]
 OFFLINE_STEPS = 300
