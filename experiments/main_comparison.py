@@ -39,6 +39,19 @@ METHODS = [
     Method("cqn", "CQN", overrides={"policy.action_sequence": 1, "policy.critic": "cqn"}),  # the baseline
     Method("cqnas_k1", "CQN-AS K=1 (no action sequence)", overrides={"policy.action_sequence": 1}),
     Method("act", "ACT (BC, LeRobot)", kind="act"),
+    # IBRL-style: the cell's ACT proposes, the critic chooses (acting and TD target); and without the target
+    Method(
+        "cqnas_k4_act_prior",
+        "CQN-AS K=4 + ACT prior",
+        kind="act_prior",
+        overrides={"policy.action_sequence": 4},
+    ),
+    Method(
+        "cqnas_k4_act_prior_acting",
+        "CQN-AS K=4 + ACT prior, acting only (no bootstrap proposal)",
+        kind="act_prior",
+        overrides={"policy.action_sequence": 4, "policy.bc_in_target": False},
+    ),
 ]
 # LeRobot's ACT, CPU-sized (defaults: dim 512, ff 3200, 4+4 layers, 40M parameters: ~6 s/update here),
 # no pretrained backbone (no network), chunk 16 with ACT's temporal ensembling (0.01), as CQN-AS K=16.

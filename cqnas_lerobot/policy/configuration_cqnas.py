@@ -14,6 +14,7 @@ CRITICS = ("action_sequence", "cqn")
 ACTING_CRITICS = ("target", "online")
 PADDED_STEPS = ("train", "mask")
 EXECUTIONS = ("temporal_ensemble", "open_loop", "first_action")
+BC_SELECTIONS = ("argmax", "softmax")
 
 
 @PreTrainedConfig.register_subclass("cqnas")
@@ -69,6 +70,17 @@ class CQNASConfig(PreTrainedConfig):
         execution: How select_action runs sequences: "temporal_ensemble" (paper), "open_loop" (query every
             K steps, run the sequence), "first_action" (query every step, run a_t).
         temporal_ensemble_m: Ensemble weight exp(-m * i), i = 0 the oldest prediction.
+        bc_policy_path: A frozen LeRobot BC policy (folder or hub id; ACT, or any policy with
+            `predict_action_chunk` and one observation frame) whose chunk's first K actions are proposed to
+            the critic, IBRL-style: the acting critic scores its own greedy sequence (exploration noise on
+            that one only) and the proposal, and the better one is executed; in the TD target the better of
+            the greedy sequence and the proposal at s' is bootstrapped (`bc_in_target`). None: plain CQN-AS.
+        bc_input_aliases: `<BC input key>=<dataset key>` for BC inputs the dataset names differently (a
+            state-only ACT reads observation.environment_state: `observation.environment_state=observation.state`).
+        bc_selection: "argmax" (the higher score; IBRL's default) or "softmax" (draw from softmax(beta * Q)).
+        bc_softmax_beta: beta of the "softmax" selection (IBRL: 10).
+        bc_in_target: Also choose between the greedy sequence and the proposal at s' in the TD target (IBRL's
+            bootstrap); False: the target bootstraps the greedy sequence only (the acting-only ablation).
         action_margin: Widens the action min/max stats by this fraction of the range on each side before
             MIN_MAX scaling to [-1, 1] (0 default, 0.2 RLBench).
         demo_from_episode_success, demo_success_key: Legacy, ignored (kept so that config.json files written
@@ -132,6 +144,12 @@ class CQNASConfig(PreTrainedConfig):
     execution: str = "temporal_ensemble"
     temporal_ensemble_m: float = 0.01
 
+    bc_policy_path: str | None = None
+    bc_input_aliases: list[str] = field(default_factory=list)
+    bc_selection: str = "argmax"
+    bc_softmax_beta: float = 10.0
+    bc_in_target: bool = True
+
     action_margin: float = 0.0
     demo_from_episode_success: bool = True
     demo_success_key: str = batch_layout.SUCCESS
@@ -185,6 +203,7 @@ class CQNASConfig(PreTrainedConfig):
             "acting_critic": ACTING_CRITICS,
             "padded_steps": PADDED_STEPS,
             "execution": EXECUTIONS,
+            "bc_selection": BC_SELECTIONS,
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
@@ -206,6 +225,10 @@ class CQNASConfig(PreTrainedConfig):
             raise ValueError(f"`gamma` must be in (0, 1], got {self.gamma}.")
         if self.action_margin < 0 or self.random_shift_pad < 0 or self.exploration_std < 0:
             raise ValueError("`action_margin`, `random_shift_pad` and `exploration_std` must be >= 0.")
+        if self.bc_input_aliases:
+            from cqnas_lerobot.policy.bc_prior import parse_aliases
+
+            parse_aliases(self.bc_input_aliases)
         if self.use_dominance_loss and not self.use_distributional:
             self.use_dominance_loss = False  # the dominance loss compares return distributions: C51 only
         self.label_rule.check("--policy.")

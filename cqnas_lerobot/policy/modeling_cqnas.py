@@ -1,11 +1,15 @@
 """CQN-AS as a LeRobot policy: coarse-to-fine critic over action sequences, trained with TD + demo losses.
 
 forward() consumes the batch of `cqnas_lerobot.batch_layout` after the preprocessor (state z-normalised,
-action scaled to [-1, 1]); acting keeps its own frame-stack history, since environments give single frames.
+action scaled to [-1, 1]); acting keeps its own frame-stack history, since environments give single frames. With a BC prior
+(`bc_policy_path`, bc_prior.py) the critic chooses between its own greedy sequence and the BC policy's, by
+the value the TD loss gives a taken sequence (sequence_value.py), when acting and in the TD target.
 """
 
 import copy
+import os
 from collections import deque
+from pathlib import Path
 
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
@@ -13,9 +17,18 @@ from torch import Tensor
 
 from cqnas_lerobot import batch_layout as bl
 from cqnas_lerobot.policy import c51, codec, losses
+from cqnas_lerobot.policy.bc_prior import BC_FOLDER, BCPrior, BCProposer, resolve_path
 from cqnas_lerobot.policy.configuration_cqnas import CQNASConfig
 from cqnas_lerobot.policy.dataset_labels import DatasetLabeller
+from cqnas_lerobot.policy.folder_files import check_policy_folder
 from cqnas_lerobot.policy.networks import ConvEncoder, Critic, random_shift
+from cqnas_lerobot.policy.processor_cqnas import widen_action_stats
+from cqnas_lerobot.policy.sequence_value import (
+    choose_proposal,
+    gather_bins,
+    sequence_logits,
+    sequence_score,
+)
 from cqnas_lerobot.policy.temporal_ensemble import TemporalEnsembler
 
 ACTING_STATE = ("_history", "_new_episode", "_chunk", "_chunk_step", "_ensembler")
@@ -57,8 +70,51 @@ class CQNASPolicy(PreTrainedPolicy):
         self.labeller = DatasetLabeller(
             config.label_rule, config.horizon, dataset_meta, [bl.ACTION, *self.state_keys]
         )
+        self.bc: BCProposer | None = None
+        if c.bc_policy_path:
+            self._attach_bc_prior(
+                getattr(dataset_meta, "stats", None) if dataset_stats is None else dataset_stats
+            )
         self._explore = False
         self.reset()
+
+    # -------------------------------------------------------------------------------------------- BC prior
+    def _attach_bc_prior(self, stats: dict | None) -> None:
+        """The frozen BC policy, and the critic's action space it maps into: the preprocessor's MIN_MAX range
+        (the dataset's action stats widened by action_margin; from_pretrained loads it with the weights)."""
+        c = self.config
+        features = {k: tuple(ft.shape) for k, ft in c.input_features.items()}
+        prior = BCPrior.load(c.bc_policy_path, c.device or "cpu", features, self.action_dim,
+                             c.action_sequence, c.bc_input_aliases)  # fmt: skip
+        low = high = None
+        if stats and bl.ACTION in stats:
+            action = widen_action_stats(stats, c.action_margin)[bl.ACTION]
+            low, high = (torch.as_tensor(action[k], dtype=torch.float32).reshape(-1) for k in ("min", "max"))
+        self.bc = BCProposer(prior, self.action_dim, c.action_sequence, low, high)
+
+    def _save_pretrained(self, save_directory: Path, state_dict=None) -> None:
+        """LeRobot's policy folder; with a BC prior also the BC policy in bc_policy/ (the config points there)."""
+        if self.bc is None:
+            return super()._save_pretrained(save_directory, state_dict)
+        self.bc.prior.save(Path(save_directory) / BC_FOLDER)
+        path, self.config.bc_policy_path = self.config.bc_policy_path, BC_FOLDER
+        try:
+            super()._save_pretrained(save_directory, state_dict)
+        finally:
+            self.config.bc_policy_path = path
+
+    @classmethod
+    def from_pretrained(cls, pretrained_name_or_path, *, config: CQNASConfig | None = None, **kwargs):
+        """As LeRobot's; a BC prior saved inside the folder (bc_policy/) is found there or on the hub."""
+        check_policy_folder(pretrained_name_or_path)  # a missing weights file named in one line
+        hub = {k: kwargs[k] for k in ("revision", "token", "cache_dir", "force_download") if k in kwargs}
+        if config is None:
+            config = CQNASConfig.from_pretrained(pretrained_name_or_path, **hub)
+        if config.bc_policy_path:
+            config.bc_policy_path = _locate_bc_policy(
+                config.bc_policy_path, str(pretrained_name_or_path), hub
+            )
+        return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
 
     # ----------------------------------------------------------------------------------------------- API
     def get_optim_params(self) -> list:
@@ -105,6 +161,8 @@ class CQNASPolicy(PreTrainedPolicy):
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         """(loss, metrics as Python floats: one host sync per metric, after the whole graph has run)."""
         batch = self.label_rewards(batch)
+        if self.bc is not None and self.config.bc_in_target:
+            batch = self.bc.with_bootstrap_proposal(batch, self.config.frame_stack - 1 + self.config.horizon)
         loss, metrics = self._compute_losses(batch)
         return loss, {k: v.item() for k, v in metrics.items()}
 
@@ -126,12 +184,7 @@ class CQNASPolicy(PreTrainedPolicy):
                 next_img, next_state = self.observation_features(
                     batch, slice(h, h + s), augment=self.training
                 )
-                next_idx = self.greedy_bins(self.critic, self.critic.embed(next_img, next_state))
-                next_prev = codec.previous_level_actions(next_idx.movedim(1, 0), cfg.bins).movedim(0, 1)
-                t_logits = self.critic_target(
-                    self.critic_target.embed(next_img, next_state), next_prev, self.level_ids
-                )
-                t_logits = gather_bins(t_logits, next_idx).float()  # [N, L, K, D, A]
+                t_logits, bc_taken = self.bootstrap_logits(next_img, next_state, batch.get(bl.BC_PROPOSAL))
             logits = self.critic(self.critic.embed(img, state), prev, self.level_ids).float()
 
         # Episode ends: terminal -> no bootstrap; time limit -> bootstrap from o_{t+m} (batch_layout).
@@ -160,6 +213,8 @@ class CQNASPolicy(PreTrainedPolicy):
         critic_loss = losses.masked_mean(td, weight * has_target.view(-1, 1, 1, 1))
 
         info = {"td_loss": critic_loss.detach(), "demo_fraction": demo.mean()}
+        if bc_taken is not None:
+            info["bc_share_target"] = bc_taken.float().mean()
         loss = cfg.critic_lambda * critic_loss
         per_sample = weight.sum((1, 2, 3)).clamp(min=1.0)  # valid (level, step, dim) entries per sample
         if cfg.use_margin_loss:
@@ -177,12 +232,29 @@ class CQNASPolicy(PreTrainedPolicy):
         info.update(q_mean=q_chosen.mean(), return_mean=returns.mean())
         return loss, info
 
+    def bootstrap_logits(self, next_img, next_state, proposal: Tensor | None) -> tuple[Tensor, Tensor | None]:
+        """The target critic's outputs [N, L, K, D, A] at the sequence bootstrapped from s': the online
+        critic's greedy one (double-Q, as the authors), or the better of it and the BC proposal [N, K, D] by
+        the target critic's score (IBRL's bootstrap). Also which samples took the proposal (None: no prior)."""
+        cfg = self.config
+        next_idx = self.greedy_bins(self.critic, self.critic.embed(next_img, next_state))
+        next_prev = codec.previous_level_actions(next_idx.movedim(1, 0), cfg.bins).movedim(0, 1)
+        hws = self.critic_target.embed(next_img, next_state)
+        greedy = gather_bins(self.critic_target(hws, next_prev, self.level_ids), next_idx).float()
+        if proposal is None:
+            return greedy, None
+        offered = sequence_logits(self.critic_target, hws, proposal, self.level_ids, cfg.bins)
+        dist = cfg.use_distributional
+        take = choose_proposal(sequence_score(greedy, self.support, dist),
+                               sequence_score(offered, self.support, dist), cfg.bc_selection, cfg.bc_softmax_beta)  # fmt: skip
+        return torch.where(take.view(-1, 1, 1, 1, 1), offered, greedy), take
+
     # --------------------------------------------------------------------------------------------- acting
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         """Greedy action sequence [B, K, D] (normalised) for stacked, or single-frame, observations."""
         stacked = self._stack_observation(batch, push=False)
-        return self._greedy_chunk(stacked)
+        return self._plan(stacked, batch, explore=False)
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], explore: bool | None = None, **kwargs) -> Tensor:
@@ -190,38 +262,55 @@ class CQNASPolicy(PreTrainedPolicy):
         cfg = self.config
         stacked = self._stack_observation(batch, push=True)
         new_episode, self._new_episode = self._new_episode, None
+        explore = self._explore if explore is None else explore
+        plan = lambda: self._plan(stacked, batch, explore)  # noqa: E731
         if cfg.execution == "open_loop":
-            action = self._open_loop_step(stacked, new_episode)
+            action = self._open_loop_step(stacked, new_episode, plan)
         elif cfg.execution == "first_action":
-            action = self._greedy_chunk(stacked)[:, 0]
+            action = plan()[:, 0]
         else:
-            action = self._ensembler.update(self._greedy_chunk(stacked))
-        if self._explore if explore is None else explore:
+            action = self._ensembler.update(plan())
+        if explore and self.bc is None:  # with a prior the noise went on the critic's candidate
             action = (action + cfg.exploration_std * torch.randn_like(action)).clamp(-1.0, 1.0)
         return action
 
-    def _open_loop_step(self, stacked: dict[str, Tensor], new_episode: Tensor | None) -> Tensor:
+    def _open_loop_step(self, stacked: dict[str, Tensor], new_episode: Tensor | None, plan) -> Tensor:
         """Run each env's K planned actions, then re-plan (every env on its own clock)."""
         k = self.config.action_sequence
         if self._chunk is None or self._chunk.shape[0] != len(next(iter(stacked.values()))):
-            self._chunk = self._greedy_chunk(stacked)
+            self._chunk = plan()
             self._chunk_step = torch.zeros(len(self._chunk), dtype=torch.long, device=self._chunk.device)
         replan = self._chunk_step >= k
         if new_episode is not None:
             replan |= new_episode.to(replan.device)
         if replan.any():
-            self._chunk = torch.where(replan[:, None, None], self._greedy_chunk(stacked), self._chunk)
+            self._chunk = torch.where(replan[:, None, None], plan(), self._chunk)
             self._chunk_step = torch.where(replan, 0, self._chunk_step)
         action = self._chunk[torch.arange(len(self._chunk)), self._chunk_step]
         self._chunk_step = self._chunk_step + 1
         return action
 
-    def _greedy_chunk(self, stacked: dict[str, Tensor]) -> Tensor:
-        critic = self.critic_target if self.config.acting_critic == "target" else self.critic
+    def _plan(self, stacked: dict[str, Tensor], batch: dict[str, Tensor], explore: bool) -> Tensor:
+        """The sequence [B, K, D] to execute: the acting critic's greedy one; with a BC prior, the better of
+        it (plus exploration noise when exploring) and the BC proposal, by the acting critic's score."""
+        cfg = self.config
+        critic = self.critic_target if cfg.acting_critic == "target" else self.critic
         with self._autocast():
-            img, state = self.observation_features(stacked, slice(0, self.config.frame_stack), augment=False)
-            idx = self._greedy_bins(critic, critic.embed(img, state))
-        return codec.decode(idx.movedim(1, 0), self.config.bins)
+            img, state = self.observation_features(stacked, slice(0, cfg.frame_stack), augment=False)
+            hws = critic.embed(img, state)
+            own = codec.decode(self._greedy_bins(critic, hws).movedim(1, 0), cfg.bins)
+            if self.bc is None:
+                return own
+            if explore:
+                own = (own + cfg.exploration_std * torch.randn_like(own)).clamp(-1.0, 1.0)
+            proposal = self.bc.proposal(batch)
+            both = sequence_logits(critic, [torch.cat([h, h]) for h in hws], torch.cat([own, proposal]),
+                                   self.level_ids, cfg.bins)  # fmt: skip
+        score = sequence_score(both, self.support, cfg.use_distributional)
+        n = len(own)
+        take = choose_proposal(score[:n], score[n:], cfg.bc_selection, cfg.bc_softmax_beta)
+        self.bc.count("explore" if explore else "greedy", take)
+        return torch.where(take[:, None, None], proposal, own)
 
     def _stack_observation(self, batch: dict[str, Tensor], push: bool) -> dict[str, Tensor]:
         """Stacks the last S frames per key into [B, S, ...]; inputs that already have S frames pass through."""
@@ -311,6 +400,12 @@ class CQNASPolicy(PreTrainedPolicy):
         return torch.autocast(device, dtype=torch.bfloat16, enabled=self.config.use_bf16_autocast)
 
 
-def gather_bins(logits: Tensor, idx: Tensor) -> Tensor:
-    """logits [N, L, K, D, B, A], idx [N, L, K, D] -> [N, L, K, D, A]."""
-    return logits.gather(-2, idx[..., None, None].expand(*idx.shape, 1, logits.shape[-1])).squeeze(-2)
+def _locate_bc_policy(path: str, pretrained: str, hub: dict) -> str:
+    """The BC policy of a saved CQN-AS policy: bc_policy/ beside its config (a folder, or fetched from the
+    hub repo the policy came from); any other path or hub id as given."""
+    if os.path.isdir(pretrained) or Path(path).is_absolute() or path != BC_FOLDER:
+        return resolve_path(path, pretrained if os.path.isdir(pretrained) else None)
+    from huggingface_hub import snapshot_download
+
+    local = snapshot_download(pretrained, allow_patterns=[f"{BC_FOLDER}/*"], **hub)
+    return str(Path(local) / BC_FOLDER)

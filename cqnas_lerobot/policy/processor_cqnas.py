@@ -20,6 +20,7 @@ from lerobot.processor import (
 from lerobot.processor.factory import make_policy_processor_pipelines
 
 from cqnas_lerobot import batch_layout
+from cqnas_lerobot.policy.bc_prior import KeepRawObservationStep
 from cqnas_lerobot.policy.configuration_cqnas import CQNASConfig
 
 
@@ -85,15 +86,18 @@ def make_cqnas_pre_post_processors(
     PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
     PolicyProcessorPipeline[PolicyAction, PolicyAction],
 ]:
-    """Pre: rename -> batch dim -> device -> resize cameras -> normalise (state z-score, action to [-1, 1]).
-    Post: unnormalise the action -> cpu. Action min/max are widened by `config.action_margin` first."""
+    """Pre: rename -> batch dim -> device -> (a BC prior: raw copies of the observation) -> resize cameras
+    -> normalise (state z-score, action to [-1, 1]). Post: unnormalise the action -> cpu. Action min/max are
+    widened by `config.action_margin` first."""
     stats = widen_action_stats(dataset_stats, config.action_margin)
     features = {**config.input_features, **config.output_features}
+    raw = [KeepRawObservationStep(keys=sorted(config.input_features))] if config.bc_policy_path else []
     return make_policy_processor_pipelines(
         input_steps=[
             RenameObservationsProcessorStep(rename_map={}),
             AddBatchDimensionProcessorStep(),
             DeviceProcessorStep(device=config.device),
+            *raw,
             ImageResizeProcessorStep(size=config.image_size),
             NormalizerProcessorStep(features=features, norm_map=config.normalization_mapping, stats=stats),
         ],

@@ -35,10 +35,14 @@ class OnlinePhase:
         bar = tqdm(total=cfg.online_steps, initial=s["env_step"], desc="online", dynamic_ncols=True)
         t0, e0 = time.perf_counter(), s["env_step"]
         # updates owed are a function of the env step, not a running fraction: a resumed run (whose
-        # checkpoint holds no fraction) makes the same total, offline + int(env_step x utd_ratio)
+        # checkpoint holds no fraction) makes the same total, offline + int(env_step x utd_ratio). A checkpoint
+        # saved in the middle of a step's updates (an error) says how many were due: made first.
+        while s["update"] < s.get("updates_due", 0):
+            self.update()
         base = s["update"] - owed_updates(s["env_step"], cfg.utd_ratio)
         last_success = next((e["success_rate"] for e in reversed(s["evals"])), float("nan"))
         while s["env_step"] < cfg.online_steps:
+            self.stop_point()  # a stop waits for here: the last step's updates, evaluation and save are done
             batch = self.actor.observe(obs, self.envs.tasks)
             if s["env_step"] < cfg.warmup_steps:
                 actions = self.random_actions(n)
@@ -53,12 +57,15 @@ class OnlinePhase:
             if done.any():
                 self.actor.reset(done)
             s["env_step"] += n
+            s["updates_due"] = base + owed_updates(s["env_step"], cfg.utd_ratio)
             bar.update(n)
             info = None
-            while s["update"] < base + owed_updates(s["env_step"], cfg.utd_ratio):
+            while s["update"] < s["updates_due"]:
                 info = self.update()
             if info is not None and (s["update"] % cfg.log_freq == 0 or s["env_step"] >= cfg.online_steps):
                 sps = (s["env_step"] - e0) / (time.perf_counter() - t0)
+                if self.policy.bc is not None:  # acting decisions since the last row that took BC's sequence
+                    info["bc_share_acting"] = self.policy.bc.pop_share("explore")
                 self.log.metrics({"phase": "online", "update": s["update"], "env_step": s["env_step"],
                                   "env_steps_per_s": sps, "online_episodes": s["online_episodes"],
                                   "online_successes": s["online_successes"], **info}, s["update"])  # fmt: skip
@@ -80,6 +87,12 @@ class OnlinePhase:
         frames = {k: np.stack(v) for k, v in record.frames.items()}
         images = {k: v for k, v in frames.items() if k != OBS_STATE}
         s = self.state
+        proposals = None
+        if self.policy.bc is not None:  # once per stored row (frames, then the final observation)
+            rows = frames if record.final_frame is None else {
+                k: np.concatenate([v, np.asarray(record.final_frame[k])[None]]) for k, v in frames.items()
+            }  # fmt: skip
+            proposals = self.policy.bc.raw_proposals(rows).numpy()
         self.replay.online.append_episode(
             actions=np.stack(record.actions),
             rewards=np.asarray(record.rewards, np.float32),
@@ -89,6 +102,7 @@ class OnlinePhase:
             dones=np.eye(len(record), dtype=bool)[-1] & success,
             episode_index=100_000_000 + s["online_episodes"],
             final_frame=record.final_frame,  # truncated episodes: bootstrap through the time limit
+            proposals=proposals,
         )
         s["online_episodes"] += 1
         s["online_successes"] += int(success)

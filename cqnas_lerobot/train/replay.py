@@ -72,6 +72,8 @@ def buffer_arrays(buffer: EpisodeBuffer) -> dict[str, np.ndarray]:
         arrays["states"] = buffer._states[:n]
     for key, frames in buffer._images.items():
         arrays[f"image:{key}"] = frames[:n]
+    if buffer._proposals is not None:
+        arrays["bc_proposals"] = buffer._proposals[:n]
     return arrays
 
 
@@ -93,4 +95,5 @@ def buffer_from_arrays(template: EpisodeBuffer, arrays: dict[str, np.ndarray]) -
         states=arrays.get("states"),
         images=images,
         state_key=template.state_key,
+        proposals=arrays.get("bc_proposals"),
     )

@@ -31,26 +31,26 @@ from lerobot.policies.factory import make_pre_post_processors
 from lerobot.utils.utils import init_logging
 from tqdm import tqdm
 
-from cqnas_lerobot.batch_layout import DEMO
+from cqnas_lerobot.batch_layout import BC_PROPOSAL, DEMO
 from cqnas_lerobot.data.loader import load_dataset, policy_stats
 from cqnas_lerobot.envs.lerobot_envs import action_bounds, env_processors, make_online_envs
 from cqnas_lerobot.policy import CQNASPolicy
-from cqnas_lerobot.train import checkpoint as ckpt
+from cqnas_lerobot.train.checkpointing import Checkpointing
 from cqnas_lerobot.train.config import TRAIN_CONFIG_NAME, CQNASTrainConfig
 from cqnas_lerobot.train.evaluate import evaluate
 from cqnas_lerobot.train.export import export_policy, push_policy
 from cqnas_lerobot.train.online_phase import OnlinePhase
 from cqnas_lerobot.train.preflight import (
+    check_action_range,
     check_env,
     check_policy_matches_dataset,
     dataset_features,
     dataset_schema,
 )
-from cqnas_lerobot.train.replay import ReplayMixer, buffer_arrays, buffer_from_arrays, empty_like
-from cqnas_lerobot.train.resume import reopen_phases
+from cqnas_lerobot.train.replay import ReplayMixer, empty_like
 from cqnas_lerobot.train.rollout import Actor, observe
 from cqnas_lerobot.train.run_log import RunLog
-from cqnas_lerobot.train.stopping import checkpoint_on_error
+from cqnas_lerobot.train.stopping import checkpoint_on_error, children_ignore_ctrl_c
 
 log = logging.getLogger("cqnas-train")
 
@@ -65,7 +65,7 @@ def copy_label_rule(dataset_cfg, policy_cfg) -> None:
     policy_cfg.success_episodes = list(dataset_cfg.success_episodes)
 
 
-class Trainer(OnlinePhase):
+class Trainer(Checkpointing, OnlinePhase):
     """Holds the run's state; `update()` is one gradient step, `run()` the whole offline-to-online run."""
 
     def __init__(self, cfg: CQNASTrainConfig):
@@ -117,6 +117,11 @@ class Trainer(OnlinePhase):
         self.data_parallel = self.accelerator.num_processes > 1
 
         offline = self.data.to_buffer(pcfg.frame_stack, pcfg.action_sequence, pcfg.horizon)
+        if self.policy.bc is not None:  # the BC prior's proposal at every demo frame, computed once
+            t0 = time.perf_counter()
+            offline.set_proposals(self.policy.bc.raw_proposals(offline.row_frames()).numpy())
+            log.info("BC prior %s: proposals for %d demo frames (%.1f s)", pcfg.bc_policy_path,
+                     offline.num_frames, time.perf_counter() - t0)  # fmt: skip
         self.replay = ReplayMixer(offline, empty_like(offline), cfg.replay_sampling)
         self.rng = np.random.default_rng(cfg.seed)
         self.state = {"update": 0, "env_step": 0, "online_episodes": 0, "online_successes": 0, "evals": []}
@@ -125,7 +130,8 @@ class Trainer(OnlinePhase):
     def _make_envs(self, n_envs: int):
         cfg = self.cfg
         sparse = cfg.dataset.reward_from != "column"  # the online reward is labelled as the dataset's
-        return make_online_envs(cfg.env, n_envs, cfg.async_envs, cfg.max_episode_steps, sparse)
+        with children_ignore_ctrl_c():  # a stop is the main process's to take (stopping.py)
+            return make_online_envs(cfg.env, n_envs, cfg.async_envs, cfg.max_episode_steps, sparse)
 
     def check_features(self, inputs: dict, outputs: dict) -> None:
         """Dataset vs policy (its config), then vs one real reset of the evaluation env (kept for the
@@ -139,6 +145,7 @@ class Trainer(OnlinePhase):
         see = lambda obs, tasks: observe(obs, tasks, self.env_pre)  # noqa: E731
         self.eval_envs = check_env(cfg.env, make, see, cfg.eval_seed, inputs, outputs)
         self.action_space = self.eval_envs.single_action_space
+        check_action_range(cfg.dataset, cfg.env, self.eval_envs, getattr(self, "data", None))
         log.info("dataset, policy and env agree on keys and shapes (%.1f s)", time.perf_counter() - t0)
 
     @functools.cached_property
@@ -153,20 +160,6 @@ class Trainer(OnlinePhase):
         low, high = self.action_bounds
         return self.rng.uniform(low, high, (n, len(low))).astype(np.float32)
 
-    def save_after_error(self) -> None:
-        s = self.state
-        if not self.is_main or (s["update"] == 0 and s["env_step"] == 0):
-            return
-        try:
-            path = self.save()
-        except Exception:  # noqa: BLE001 - the original error is what the user must see
-            log.exception("could not save a checkpoint after the error")
-            return
-        log.error(
-            "stopped by an error at update %d, env step %d: the state reached is saved in %s (continue it "
-            "with --resume=true)", s["update"], s["env_step"], path,
-        )  # fmt: skip
-
     def _own_random_streams(self) -> None:
         """Each process draws its own batches and augmentations; process 0 keeps the single-process streams
         (and, after a resume, the checkpoint's)."""
@@ -180,6 +173,8 @@ class Trainer(OnlinePhase):
         raw = self.replay.sample(self.cfg.batch_size, self.rng)
         batch = self.pre(raw)
         batch[DEMO] = raw[DEMO].to(self.device)  # LeRobot's converters keep only known keys
+        if BC_PROPOSAL in raw:
+            batch[BC_PROPOSAL] = raw[BC_PROPOSAL].to(self.device)
         loss, info = self.model(batch)  # CQNASPolicy.forward (through DDP: gradients averaged over processes)
         self.optimizer.zero_grad(set_to_none=True)
         self.accelerator.backward(loss)
@@ -212,62 +207,30 @@ class Trainer(OnlinePhase):
         self.policy.train()
         self.policy.restore_acting_state(acting)  # the online episodes that the evaluation interrupted go on
         row = {"phase": phase, "update": self.state["update"], "env_step": self.state["env_step"], **result}
+        if self.policy.bc is not None:
+            row["bc_share"] = self.policy.bc.pop_share("greedy")  # the evaluation's decisions that took BC's
         self.state["evals"].append(row)
         self.log.evals(self.state["evals"], self.state["update"])
         return row
 
-    def save(self) -> Path:
-        s = self.state
-        tag = f"{s['update']:07d}_{s['env_step']:07d}"
-        train_state = {
-            "state": s,
-            "optimizer": self.optimizer.state_dict(),
-            "rng": ckpt.rng_state(self.rng),
-        }
-        return ckpt.save_checkpoint(
-            self.run_dir,
-            tag,
-            self.policy,
-            self.pre,
-            self.post,
-            train_state,
-            buffer_arrays(self.replay.online),
-            keep=self.cfg.keep_checkpoints,
-        )
-
-    def restore(self, checkpoint: Path) -> None:
-        from safetensors.torch import load_file
-
-        weights = load_file(checkpoint / ckpt.PRETRAINED_DIR / "model.safetensors")
-        missing, unexpected = self.policy.load_state_dict(weights, strict=False)
-        missing = [k for k in missing if k != "update_count"]  # checkpoints from before it was saved
-        if missing or unexpected:
-            raise RuntimeError(
-                f"checkpoint {checkpoint} does not fit: missing {missing}, unexpected {unexpected}"
-            )
-        train_state, arrays = ckpt.load_training_state(checkpoint)
-        self.optimizer.load_state_dict(train_state["optimizer"])
-        ckpt.restore_rng_state(train_state["rng"], self.rng)
-        self.state = train_state["state"]
-        # the target-update schedule (hard copies every N updates) goes on from here
-        self.policy.update_count.fill_(self.state["update"])
-        self.replay.online = buffer_from_arrays(self.replay.offline, arrays)
-        self.replay.buffers = (self.replay.offline, self.replay.online)
-        self._own_random_streams()
-
     # ----------------------------------------------------------------------------------------- the run
     def run(self) -> dict:
         cfg = self.cfg
+        if cfg.resume:  # first: nothing in the run folder is rewritten until a restore has succeeded
+            self.resume()
         if self.is_main:
+            moved = self.set_aside() if cfg.resume else ""
             self.run_dir.mkdir(parents=True, exist_ok=True)
+            trusted, cfg.trust_checkpoint = cfg.trust_checkpoint, False  # trust is given per launch, not kept
             with open(self.run_dir / TRAIN_CONFIG_NAME, "w") as f, draccus.config_type("json"):
                 draccus.dump(cfg, f, indent=2)
+            cfg.trust_checkpoint = trusted
             self.log = RunLog(
                 self.run_dir, draccus.encode(cfg), cfg.tensorboard, cfg.wandb, cfg.wandb_project
             )
-        self.accelerator.wait_for_everyone()  # every process resumes from the same checkpoint
-        if cfg.resume:
-            self.resume()
+            if cfg.resume:
+                self.report_resume(moved)
+        self.accelerator.wait_for_everyone()  # the run folder is set up before any process trains
         self.offline_phase()
         if self.data_parallel:
             self.check_replicas_equal()
@@ -279,29 +242,6 @@ class Trainer(OnlinePhase):
             )  # one actor loop: plain updates, no all-reduce
         self.online_phase()
         return self.finish()
-
-    def resume(self) -> None:
-        """Continue from the last checkpoint (config.validate checked it exists and fits the budgets, or that
-        a fresh start was asked for): restore, reopen a finished phase whose budget grew, and cut the logs back
-        to the checkpoint so no row is repeated."""
-        last = ckpt.latest_checkpoint(self.run_dir)
-        if last is not None:
-            self.restore(last)
-        s = self.state
-        reopened = reopen_phases(s, self.cfg)
-        if self.is_main:
-            dropped = self.log.cut_back(s["update"], s["evals"])
-            if last is None:
-                log.info(
-                    "no checkpoint in %s: starting from scratch (--allow_fresh_start=true)", self.run_dir
-                )
-            else:
-                log.info(
-                    "resumed from %s at update %d, env step %d, %d online episodes%s%s",
-                    last, s["update"], s["env_step"], s["online_episodes"],
-                    f"; dropped {dropped} metrics rows logged after it" if dropped else "",
-                    f"; extending the finished {' and '.join(reopened)} phase to the new budget" if reopened else "",
-                )  # fmt: skip
 
     def check_replicas_equal(self) -> None:
         """After the data-parallel phase every process must hold the same weights (DDP averages the gradients
@@ -341,6 +281,7 @@ class Trainer(OnlinePhase):
                        disable=not self.is_main)  # fmt: skip
             t0, n0 = time.perf_counter(), s["update"]
             while s["update"] < cfg.offline_steps:
+                self.stop_point()
                 info = self.update()
                 bar.update(1)
                 if self.is_main and (s["update"] % cfg.log_freq == 0 or s["update"] == cfg.offline_steps):

@@ -65,6 +65,12 @@ def read_cqnas_run(run_dir: Path) -> dict:
     offline = [m for m in metrics if m.get("phase") == "offline" and "updates_per_s" in m]
     online = [m for m in metrics if m.get("phase") == "online" and "env_steps_per_s" in m]
     losses = [m for m in metrics if "td_loss" in m]
+    bc = [
+        {"update": m["update"], "env_step": m.get("env_step", 0), "acting": m.get("bc_share_acting"),
+         "target": m.get("bc_share_target")}
+        for m in metrics if "bc_share_target" in m or "bc_share_acting" in m
+    ]  # fmt: skip
+    curve_keys = ("phase", "update", "env_step", "success_rate", "bc_share")
     return {
         "offline_success": summary["offline_success"],
         "final_success": summary["final_success"],
@@ -76,11 +82,15 @@ def read_cqnas_run(run_dir: Path) -> dict:
         # running averages over the phase, logged every log_freq updates: the last one covers the phase
         "updates_per_s": offline[-1]["updates_per_s"] if offline else None,
         "online_env_steps_per_s": online[-1]["env_steps_per_s"] if online else None,
-        "curve": [{k: e[k] for k in ("phase", "update", "env_step", "success_rate")} for e in evals],
+        "curve": [{k: e[k] for k in curve_keys if k in e} for e in evals],
         "td_loss_first": losses[0]["td_loss"] if losses else None,
         "td_loss_last": losses[-1]["td_loss"] if losses else None,
         "q_mean_last": losses[-1].get("q_mean") if losses else None,
         "final_successes": next((e["successes"] for e in reversed(evals) if e.get("final")), None),
+        **(
+            {"bc_share": bc} if bc else {}
+        ),  # BC prior: share of decisions that took BC's sequence, over training
         "run_dir": str(run_dir),
         "policy_dir": summary["policy_dir"],
+        "config": json.loads((run_dir / "train_config.json").read_text()),  # fully resolved: reruns exactly
     }

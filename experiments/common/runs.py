@@ -9,6 +9,7 @@ from pathlib import Path
 from filelock import FileLock, Timeout
 
 from experiments.common.act import train_act
+from experiments.common.bc_prior import train_with_act_prior
 from experiments.common.cqnas import cqnas_args, train_cqnas
 from experiments.common.datasets import dataset_ref
 from experiments.common.files import write_json, write_text
@@ -63,7 +64,7 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
 
 
 def _default_train(run: Run):
-    return train_act if run.method.kind == "act" else train_cqnas
+    return {"act": train_act, "act_prior": train_with_act_prior}.get(run.method.kind, train_cqnas)
 
 
 def _train(args, run: Run, run_dir: Path, path: Path, kept: Path | None, tag: str, fn) -> dict | None:

@@ -47,7 +47,8 @@ OBSERVATIONS = {
 
 @dataclass(frozen=True)
 class Method:
-    """A trained agent: `kind` cqnas (cqnas-train + `overrides`) or act (lerobot-train --policy.type=act)."""
+    """A trained agent: `kind` cqnas (cqnas-train + `overrides`), act (lerobot-train --policy.type=act) or
+    act_prior (the cell's ACT, then cqnas-train + `overrides` with that ACT as the BC prior)."""
 
     name: str  # folder-safe id
     label: str

@@ -1,0 +1,45 @@
+"""A CQN-AS run with a BC prior: LeRobot's ACT of the same (task, noise, seed) cell proposes action sequences
+that the critic scores against its own (cqnas-train --policy.bc_policy_path). The ACT is the campaign's
+(its run folder beside this run's, trained by the ACT settings if it is not there yet); its training counts
+in this run's wall-clock."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from filelock import FileLock
+
+from experiments.common.act import train_act
+from experiments.common.cqnas import train_cqnas
+from experiments.common.spec import Method, Run
+
+ACT_METHOD = Method("act", "ACT (BC, LeRobot)", kind="act")  # the campaign's ACT cell: same folder, reused
+# A state-only ACT reads the state twice (observation.environment_state too, see experiments/lerobot_plugin).
+STATE_ALIASES = "[observation.environment_state=observation.state]"
+
+
+def act_run_dir(args, run: Run) -> Path:
+    from experiments.common.runs import run_paths
+
+    return run_paths(args.out, dataclasses.replace(run, method=ACT_METHOD))[1]
+
+
+def train_with_act_prior(args, run: Run, run_dir: Path) -> dict:
+    act_dir = act_run_dir(args, run)
+    # The ACT cell's own launch may be training it right now: wait for it instead of resuming it twice.
+    with FileLock(f"{act_dir}.lock"):
+        act = train_act(args, dataclasses.replace(run, method=ACT_METHOD), act_dir)
+    extra = {"policy.bc_policy_path": act["policy_dir"]}
+    if run.obs == "state":
+        extra["policy.bc_input_aliases"] = STATE_ALIASES
+    record = train_cqnas(args, run, run_dir, extra)
+    critic_wall, act_wall = record["wall_s"], act["train_wall_s"]
+    return {
+        **record,
+        "wall_s": None if critic_wall is None or act_wall is None else critic_wall + act_wall,
+        "critic_wall_s": critic_wall,
+        "act_train_wall_s": act_wall,
+        "act_success": act["final_success"],
+        "act_command": act["command"],
+    }

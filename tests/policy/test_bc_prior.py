@@ -1,0 +1,181 @@
+"""The BC prior (IBRL-style): the value of a given sequence, the choice between the critic's sequence and the
+BC policy's when acting and in the TD target, the mapping into the critic's action space, and the refusals."""
+
+import pytest
+import torch
+from bc_factory import make_act_folder, vector_stats
+from policy_factory import make_batch, make_config
+
+from cqnas_lerobot import batch_layout as bl
+from cqnas_lerobot.policy import CQNASPolicy, codec, make_cqnas_pre_post_processors
+from cqnas_lerobot.policy.bc_prior import raw_key
+from cqnas_lerobot.policy.sequence_value import sequence_logits, sequence_score
+
+STATE_DIM, ACTION_DIM = 4, 3
+ALIASES = ["observation.environment_state=observation.state"]
+
+
+@pytest.fixture(scope="module")
+def stats():
+    return {bl.ACTION: vector_stats(-2.0, 2.0, ACTION_DIM), bl.OBS_STATE: vector_stats(-1.0, 1.0, STATE_DIM)}
+
+
+@pytest.fixture(scope="module")
+def act_dir(tmp_path_factory, stats):
+    return make_act_folder(tmp_path_factory.mktemp("act"), STATE_DIM, ACTION_DIM, stats)
+
+
+def prior_policy(act_dir, stats, **kw) -> CQNASPolicy:
+    cfg = make_config(STATE_DIM, ACTION_DIM, image=False, frame_stack=1, bc_policy_path=str(act_dir),
+                      bc_input_aliases=ALIASES, **kw)  # fmt: skip
+    return CQNASPolicy(cfg, dataset_stats=stats).eval()
+
+
+class SteeredCritic(torch.nn.Module):
+    """A critic whose preferences are set by hand: at the coarse levels Q(bin) = -|bin centre - toward| (the
+    greedy sequence heads for `toward`); at the finest level Q = -|input midpoint - rated| for every bin, so a
+    sequence scores by how close its coarse part lies to `rated`."""
+
+    def __init__(self, levels: int, bins: int, toward, rated):
+        super().__init__()
+        self.levels, self.bins, self.toward, self.rated = levels, bins, toward, rated
+
+    def embed(self, img, state):
+        return [state.new_zeros(len(state), 1)]
+
+    def forward(self, hws, prev, levels):
+        out = []
+        reps = len(prev) // len(self.toward)  # acting scores both candidates in one batch of 2N
+        toward, rated = self.toward.repeat(reps, 1, 1), self.rated.repeat(reps, 1, 1)
+        for j, level in enumerate(levels.tolist()):
+            p = prev[:, j]  # [N, K, D]
+            if level < self.levels - 1:
+                centres = torch.stack(
+                    [
+                        codec.level_midpoint(p, torch.full_like(p, b), level, self.bins)
+                        for b in range(self.bins)
+                    ],
+                    -1,
+                )
+                out.append(-(centres - toward[..., None]).abs())
+            else:
+                out.append((-(p - rated).abs())[..., None].expand(*p.shape, self.bins))
+        return torch.stack(out, dim=1)[..., None]  # [N, L', K, D, B, 1]
+
+
+def test_sequence_value_is_what_the_td_loss_gives_the_taken_sequence():
+    cfg = make_config(STATE_DIM, ACTION_DIM, image=False, frame_stack=1, levels=3, bins=4, use_distributional=False,
+                      use_dueling=True, use_margin_loss=False, padded_steps="train")  # fmt: skip
+    policy = CQNASPolicy(cfg)
+    for p in policy.critic.parameters():  # a critic with non-zero outputs (its heads start at zero)
+        torch.nn.init.normal_(p, std=0.5)
+    batch = make_batch(cfg, n=6, seed=1)
+    for key in [k for k in batch if k.endswith(bl.PAD_SUFFIX)]:
+        batch[key] = torch.zeros_like(batch[key])
+    _, state = policy.observation_features(batch, slice(0, 1), augment=False)
+    hws = policy.critic.embed(None, state)
+    actions = batch[bl.ACTION]
+    fast = sequence_logits(policy.critic, hws, actions, policy.level_ids, cfg.bins)  # [N, L, K, D, A]
+
+    # brute force: level by level, the midpoint of the chosen intervals so far, one element at a time
+    idx = codec.encode(actions, cfg.levels, cfg.bins)  # [L, N, K, D]
+    prev = torch.zeros_like(actions)
+    for level in range(cfg.levels):
+        out = policy.critic(hws, prev[:, None], policy.level_ids[level : level + 1])[:, 0]  # [N, K, D, B, A]
+        for n, k, d in torch.cartesian_prod(*(torch.arange(s) for s in actions.shape)).tolist():
+            torch.testing.assert_close(fast[n, level, k, d], out[n, k, d, idx[level, n, k, d]])
+        prev = codec.level_midpoint(prev, idx[level], level, cfg.bins)
+
+    # and the TD loss values exactly these outputs: with a zero target (terminal, no reward) it is 0.5 x Q^2
+    batch[bl.REWARD] = torch.zeros_like(batch[bl.REWARD])
+    batch[bl.TERMINAL] = torch.ones(len(actions), dtype=torch.bool)
+    _, info = policy.compute_losses(batch)
+    torch.testing.assert_close(info["td_loss"], (0.5 * fast[..., 0] ** 2).mean())
+
+
+def test_proposal_maps_into_the_critic_space_as_the_preprocessor_maps_actions(act_dir, stats):
+    policy = prior_policy(act_dir, stats, action_margin=0.1)
+    pre, _ = make_cqnas_pre_post_processors(policy.config, dataset_stats=stats)
+    raw = torch.rand(5, 3, ACTION_DIM) * 4 - 2  # [N, K, D] in the dataset's units
+    expected = pre({bl.ACTION: raw.reshape(-1, ACTION_DIM), bl.OBS_STATE: torch.zeros(15, STATE_DIM)})[
+        bl.ACTION
+    ]
+    torch.testing.assert_close(policy.bc.to_critic(raw), expected.reshape(raw.shape))
+
+
+@pytest.mark.parametrize("prior_rated_higher", [True, False])
+def test_acting_executes_the_sequence_the_critic_rates_higher(act_dir, stats, prior_rated_higher):
+    policy = prior_policy(
+        act_dir, stats, execution="first_action", use_distributional=False, use_dueling=False
+    )
+    raw_state = torch.rand(4, STATE_DIM) * 2 - 1
+    batch = {bl.OBS_STATE: raw_state.clone(), raw_key(bl.OBS_STATE): raw_state}
+    proposal = policy.bc.proposal(batch)  # [N, K, D] in [-1, 1]
+    away = torch.where(proposal >= 0, -0.9, 0.9)  # the greedy sequence heads for the other side
+    critic = SteeredCritic(
+        policy.config.levels, policy.config.bins, away, proposal if prior_rated_higher else away
+    )
+    policy.critic = policy.critic_target = critic
+    action = policy.select_action(batch)
+    if prior_rated_higher:
+        torch.testing.assert_close(action, proposal[:, 0], rtol=0, atol=0)
+    else:  # the critic's own: inside the coarse bin it heads for, on the other side of the proposal
+        assert torch.all(action * away[:, 0] > 0)
+    assert policy.bc.pop_share("greedy") == (1.0 if prior_rated_higher else 0.0)
+
+
+@pytest.mark.parametrize("prior_rated_higher", [True, False])
+def test_bootstrap_target_takes_the_better_candidate(act_dir, stats, prior_rated_higher):
+    policy = prior_policy(act_dir, stats, use_distributional=False, use_dueling=False)
+    proposal = torch.rand(6, 3, ACTION_DIM) * 2 - 1
+    away = torch.where(proposal >= 0, -0.9, 0.9)
+    policy.critic = policy.critic_target = critic = SteeredCritic(
+        policy.config.levels, policy.config.bins, away, proposal if prior_rated_higher else away
+    )
+    state = torch.randn(6, STATE_DIM)
+    target, taken = policy.bootstrap_logits(None, state, proposal)
+    hws = critic.embed(None, state)
+    offered = sequence_logits(critic, hws, proposal, policy.level_ids, policy.config.bins)
+    assert bool(taken.all()) is prior_rated_higher and bool(taken.any()) is prior_rated_higher
+    if prior_rated_higher:
+        torch.testing.assert_close(target, offered)
+    else:
+        greedy = codec.decode(policy.greedy_bins(critic, hws).movedim(1, 0), policy.config.bins)
+        own = sequence_logits(critic, hws, greedy, policy.level_ids, policy.config.bins)
+        torch.testing.assert_close(target, own)
+        assert torch.all(
+            sequence_score(own, policy.support, False) > sequence_score(offered, policy.support, False)
+        )
+
+
+@pytest.mark.parametrize(
+    "state_dim, action_dim, aliases, message",
+    [
+        (
+            STATE_DIM + 1,
+            ACTION_DIM,
+            ALIASES,
+            r"reads `observation.state` of shape \(4,\), the dataset's .* \(5,\)",
+        ),
+        (STATE_DIM, ACTION_DIM + 2, ALIASES, r"action is \(3,\), the dataset's is \(5,\)"),
+        (
+            STATE_DIM,
+            ACTION_DIM,
+            [],
+            r"lacks; map it: --policy.bc_input_aliases='\[observation.environment_state=",
+        ),
+    ],
+)
+def test_bc_policy_that_does_not_fit_the_dataset_is_refused_in_one_line(act_dir, stats, state_dim, action_dim,
+                                                                        aliases, message):  # fmt: skip
+    cfg = make_config(state_dim, action_dim, image=False, frame_stack=1, bc_policy_path=str(act_dir),
+                      bc_input_aliases=aliases)  # fmt: skip
+    with pytest.raises(ValueError, match=message) as err:
+        CQNASPolicy(cfg)
+    assert "\n" not in str(err.value) and "--policy.bc_policy_path" in str(err.value)
+
+
+def test_chunk_shorter_than_the_sequence_is_refused(tmp_path, stats):
+    short = make_act_folder(tmp_path / "act2", STATE_DIM, ACTION_DIM, stats, chunk=2)
+    with pytest.raises(ValueError, match=r"chunk has 2 steps, fewer than .*action_sequence=3"):
+        prior_policy(short, stats)

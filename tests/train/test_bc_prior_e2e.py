@@ -1,0 +1,75 @@
+"""cqnas-train with a BC prior (a LeRobot ACT folder) on reach-v3: proposals stored per frame, online episodes
+with theirs, the export carrying the ACT inside it, and lerobot-eval running the hybrid from the export."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cqnas_lerobot.batch_layout import BC_PROPOSAL
+from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
+from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy
+from cqnas_lerobot.policy.bc_prior import BC_FOLDER
+from cqnas_lerobot.train.config import CQNASTrainConfig
+from cqnas_lerobot.train.trainer import Trainer
+
+# tests/policy/bc_factory.py (a LeRobot ACT folder): its folder is not a package
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "policy"))
+from bc_factory import make_act_folder  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_act_prior_trains_exports_and_runs_under_lerobot_eval(reach_state_dataset, tmp_path):
+    stats = json.loads((Path(reach_state_dataset.root) / "meta" / "stats.json").read_text())
+    stats = {
+        k: {s: np.asarray(v, np.float32) for s, v in stats[k].items()}
+        for k in ("action", "observation.state")
+    }
+    act = make_act_folder(tmp_path / "act", 39, 4, stats, chunk=8)
+    policy = CQNASConfig(frame_stack=1, action_sequence=4, hidden_dim=32, feature_dim=16, device="cpu",
+                         push_to_hub=False, bc_policy_path=str(act),
+                         bc_input_aliases=["observation.environment_state=observation.state"])  # fmt: skip
+    cfg = CQNASTrainConfig(
+        dataset=reach_state_dataset, policy=policy, output_dir=tmp_path / "run", offline_steps=10,
+        online_steps=70, batch_size=16, eval_episodes=1, video_episodes=0, log_freq=10, seed=1,
+        env=CQNASMetaWorldEnvConfig(task="reach-v3", obs_type="state", episode_length=60),
+    )  # fmt: skip
+    trainer = Trainer(cfg)
+    offline = trainer.replay.offline
+    # every demo row has the ACT's first K actions, computed once at load (the target looks them up)
+    expected = trainer.policy.bc.raw_proposals(offline.row_frames())
+    torch.testing.assert_close(torch.from_numpy(offline._proposals), expected)
+    assert trainer.replay.sample(8, np.random.default_rng(0))[BC_PROPOSAL].shape == (16, 4, 4)
+    summary = trainer.run()
+    online = trainer.replay.online
+    assert online.num_episodes >= 1  # its rows (frames and the final observation) have theirs too
+    expected = trainer.policy.bc.raw_proposals(online.row_frames())
+    torch.testing.assert_close(torch.from_numpy(online._proposals[: online._n]), expected)
+
+    export = Path(summary["policy_dir"])
+    assert (export / BC_FOLDER / "model.safetensors").is_file() and (
+        export / BC_FOLDER / "config.json"
+    ).is_file()
+    assert json.loads((export / "config.json").read_text())["bc_policy_path"] == BC_FOLDER
+    loaded = CQNASPolicy.from_pretrained(export)
+    frames = {"observation.state": np.random.default_rng(0).normal(size=(5, 39)).astype(np.float32)}
+    torch.testing.assert_close(loaded.bc.raw_proposals(frames), trainer.policy.bc.raw_proposals(frames))
+    metrics = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert any("bc_share_target" in m for m in metrics) and any("bc_share_acting" in m for m in metrics)
+
+    out = tmp_path / "eval"
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.run(
+        [str(Path(sys.executable).parent / "lerobot-eval"), f"--policy.path={export}", "--env.type=cqnas_metaworld",
+         "--env.task=reach-v3", "--env.episode_length=60", "--eval.n_episodes=1", "--eval.batch_size=1",
+         f"--output_dir={out}", "--policy.device=cpu"],
+        capture_output=True, text=True, env=env, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    info = json.loads((out / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 1
