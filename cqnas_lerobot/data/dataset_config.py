@@ -7,6 +7,7 @@ here and needs no code change: see datasets_cfg/template_own_dataset.yaml.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -49,6 +50,9 @@ class DatasetConfig:
         require_demos: Raise if no episode is successful (the demo sampler would be empty).
         action_margin: Fraction of the demo action range added on each side of [min, max] before the
             policy scales actions to [-1, 1] (RLBench used 0.2).
+        rescale_actions: [low, high]: map every action dimension linearly from the dataset's [min, max]
+            (meta/stats.json) onto this range at load, for a dataset recorded in other units than the env's
+            action box (cqnas-train refuses actions outside the box and names this fix). None: as stored.
         image_size: Resize frames to this size at load (int or [h, w]); None keeps the stored size.
         max_cache_gb: Refuse to decode more than this into the in-memory uint8 frame cache.
         video_backend: Passed to LeRobotDataset (None: LeRobot's default).
@@ -69,6 +73,7 @@ class DatasetConfig:
     reward_from: str = "success"
     require_demos: bool = True
     action_margin: float = 0.0
+    rescale_actions: list[float] | None = None
     image_size: list[int] | int | None = None
     max_cache_gb: float = 8.0
     video_backend: str | None = None
@@ -79,6 +84,17 @@ class DatasetConfig:
             raise ValueError(f"DatasetConfig.action_margin={self.action_margin} must be >= 0 (e.g. 0.2)")
         if self.max_cache_gb <= 0:
             raise ValueError(f"DatasetConfig.max_cache_gb={self.max_cache_gb} must be > 0")
+        if self.fps is not None and self.fps < 1:
+            raise ValueError(f"DatasetConfig.fps={self.fps} must be >= 1 (or null: the dataset's own)")
+        if self.image_hw is not None and min(self.image_hw) < 1:
+            raise ValueError(f"DatasetConfig.image_size={self.image_size} must be >= 1 (or null: as stored)")
+        if (r := self.rescale_actions) is not None and (
+            len(r) != 2 or not all(math.isfinite(v) for v in r) or r[0] >= r[1]
+        ):
+            raise ValueError(
+                f"DatasetConfig.rescale_actions={r}: give [low, high] with low < high (e.g. [-1,1], the "
+                f"env's action box)"
+            )
 
     @property
     def label_rule(self) -> LabelRule:

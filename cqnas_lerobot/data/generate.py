@@ -33,6 +33,7 @@ from cqnas_lerobot.cli_errors import SETUP_ERRORS, UserError, report, run_report
 from cqnas_lerobot.data import partial
 from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.data.noise import HumanNoise, action_jerk, get_preset
+from cqnas_lerobot.run_lock import FolderLock
 
 logger = logging.getLogger(__name__)
 
@@ -86,8 +87,13 @@ class GenerateConfig:
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
 
     def __post_init__(self):
-        if self.num_episodes < 1:
-            raise ValueError(f"num_episodes={self.num_episodes} must be >= 1")
+        for name, low in (("num_episodes", 1), ("seed", 0), ("image_size", 1), ("max_episode_steps", 1)):
+            if getattr(self, name) < low:
+                raise ValueError(f"{name}={getattr(self, name)} must be >= {low}")
+        if self.max_attempts is not None and self.max_attempts < 1:
+            raise ValueError(f"max_attempts={self.max_attempts} must be >= 1 (or null: 5 x num_episodes)")
+        if self.noise_scale < 0:
+            raise ValueError(f"noise_scale={self.noise_scale} must be >= 0 (0: clean)")
         if self.suite not in ("metaworld", "aloha"):
             raise ValueError(f"--suite='{self.suite}': use 'metaworld' or 'aloha'")
         if self.suite == "aloha":
@@ -163,10 +169,21 @@ class _StopFlag:
         return False
 
 
-def generate(cfg: GenerateConfig) -> dict:
-    """Write the dataset; returns the summary dict (also printed)."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+def output_root(cfg: GenerateConfig) -> Path:
     from lerobot.utils.constants import HF_LEROBOT_HOME
+
+    return Path(cfg.dataset.root) if cfg.dataset.root else HF_LEROBOT_HOME / cfg.dataset.repo_id
+
+
+def generate(cfg: GenerateConfig) -> dict:
+    """Write the dataset; returns the summary dict (also printed). One writer per dataset folder: the lock
+    sits beside it (LeRobot creates the folder itself), and a second cqnas-datagen is refused naming it."""
+    with FolderLock(output_root(cfg), "cqnas-datagen", "--dataset.root", beside=True):
+        return _generate(cfg)
+
+
+def _generate(cfg: GenerateConfig) -> dict:
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from tqdm import tqdm
 
     if cfg.suite == "aloha":
@@ -177,7 +194,7 @@ def generate(cfg: GenerateConfig) -> dict:
     from cqnas_lerobot.envs import MetaWorldEnv, resolve_task
 
     task = resolve_task(cfg.task)
-    root = Path(cfg.dataset.root) if cfg.dataset.root else HF_LEROBOT_HOME / cfg.dataset.repo_id
+    root = output_root(cfg)
     config = asdict(cfg)
     progress = check_existing_output(root, cfg, config)
     noise_cfg = get_preset(cfg.noise, cfg.noise_scale)

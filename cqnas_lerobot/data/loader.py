@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cqnas_lerobot.action_range import rescale_actions
 from cqnas_lerobot.batch_layout import ACTION, OBS_IMAGE, OBS_IMAGES_PREFIX, OBS_STATE
 from cqnas_lerobot.data import labels
 from cqnas_lerobot.data.dataset_config import DatasetConfig, DatasetValidationError
@@ -281,6 +282,11 @@ def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
             f"{repo}: '{cfg.action_key}' holds shape {actions.shape[1:]} but info.json declares ({action_dim},): the dataset is inconsistent"
         )
     _check_finite(repo, cfg.action_key, actions, frame_ep)
+    meta_stats = dict(meta.stats or {})
+    if cfg.rescale_actions is not None:  # into the env's units: the actions and the stats that normalise them
+        actions, meta_stats[cfg.action_key] = rescale_actions(
+            actions, meta_stats.get(cfg.action_key), cfg.rescale_actions
+        )
     states = None
     if cfg.state_key is not None:
         states = _column(table, cfg.state_key, n).astype(np.float32, copy=False)
@@ -354,7 +360,7 @@ def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
         images=images,
         state_key=cfg.state_key,
         action_key=cfg.action_key,
-        meta_stats=meta.stats or {},
+        meta_stats=meta_stats,
         action_margin=cfg.action_margin,
         tasks=tasks,
     )

@@ -27,7 +27,9 @@ import torch
 from torch import Tensor
 
 from cqnas_lerobot import batch_layout as bl
+from cqnas_lerobot.action_range import warn_without_env
 from cqnas_lerobot.data import labels
+from cqnas_lerobot.data.finite_scan import nonfinite_episodes
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +71,9 @@ def check_finite(dataset_meta, keys: list[str]) -> None:
     """One-line ValueError naming the key and the episodes whose per-episode stats hold NaN/inf (without
     per-episode stats: the key, if the dataset's stats do)."""
     repo = getattr(dataset_meta, "repo_id", "dataset")
+    # the data itself first: a NaN its stats miss would otherwise surface mid-run, when a batch samples it
+    for key, episodes in nonfinite_episodes(dataset_meta.root, keys).items():
+        raise ValueError(nonfinite_message(repo, key, episodes))
     per_stat = [read_episode_stats(dataset_meta, keys, stat) for stat in EPISODE_STATS]
     for key in keys:
         episodes = [stats[key] for stats in per_stat if key in stats]
@@ -120,6 +125,7 @@ class DatasetLabeller(torch.nn.Module):
             self.reward_column = rule.reward_from == "column"
             checked = [k for k in self.finite_keys if k in features]
             check_finite(dataset_meta, checked + ([rule.reward_key] if self.reward_column else []))
+            warn_without_env((dataset_meta.stats or {}).get(bl.ACTION), dataset_meta.repo_id)  # no env here
             episodes = dataset_meta.episodes.select_columns(["episode_index", "dataset_to_index"])[:]
             ep_ids = np.asarray(episodes["episode_index"], dtype=np.int64)
             maxima = read_episode_stats(dataset_meta, rule.columns_read(features), "max")

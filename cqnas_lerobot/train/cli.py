@@ -10,35 +10,60 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 
 import torch
 from lerobot.utils.import_utils import register_third_party_plugins
 from lerobot.utils.random_utils import set_seed
 
 from cqnas_lerobot.cli_errors import SETUP_ERRORS, UserError, run_reporting
+from cqnas_lerobot.run_lock import FolderLock, NoLock
 from cqnas_lerobot.train.cli_args import parse_train_config
 from cqnas_lerobot.train.config import CQNASTrainConfig
-from cqnas_lerobot.train.stopping import sigterm_as_interrupt
+from cqnas_lerobot.train.stopping import (
+    handle_stop_signals,
+    stop_line,
+    stop_signal,
+    stops_at_consistent_points,
+)
 from cqnas_lerobot.train.trainer import Trainer
 
 PROG = "cqnas-train"
 __all__ = ["Trainer", "main", "prepare", "train"]
 
 
+def run_lock(cfg: CQNASTrainConfig) -> FolderLock | NoLock:
+    """One writer per run folder; only the main process of a multi-GPU launch takes the lock."""
+    if int(os.environ.get("RANK", "0")) != 0:
+        return NoLock()
+    return FolderLock(cfg.output_dir, PROG, "--output_dir").acquire()
+
+
 def prepare(cfg: CQNASTrainConfig) -> Trainer:
-    """Everything before the first update: checks (bad input fails here, in seconds), dataset, policy."""
-    cfg.validate()
-    if int(os.environ.get("RANK", "0")) == 0:  # the run folder first, so a long run can be found at once
-        print(f"cqnas-train: run folder {cfg.output_dir}", flush=True)
-    if cfg.num_threads:
-        torch.set_num_threads(cfg.num_threads)
-    set_seed(cfg.seed)
-    return Trainer(cfg)
+    """Everything before the first update: checks (bad input fails here, in seconds), dataset, policy. The
+    returned trainer holds the run folder's lock (`trainer.run_lock`) until `train` / `main` release it."""
+    cfg.validate_values()  # before anything is written: no run folder for a bad flag
+    lock = run_lock(cfg)
+    try:
+        cfg.validate_output_dir()  # under the lock: no second writer can start between check and use
+        if int(os.environ.get("RANK", "0")) == 0:  # the run folder first, so a long run can be found at once
+            print(f"cqnas-train: run folder {cfg.output_dir}", flush=True)
+        if cfg.num_threads:
+            torch.set_num_threads(cfg.num_threads)
+        set_seed(cfg.seed)
+        trainer = Trainer(cfg)
+    except BaseException:
+        lock.release()
+        raise
+    trainer.run_lock = lock
+    return trainer
 
 
 def train(cfg: CQNASTrainConfig) -> dict:
     """The whole run for a config (the CLI, tests and experiments all come through here)."""
-    summary = prepare(cfg).run()
+    trainer = prepare(cfg)
+    with trainer.run_lock:
+        summary = trainer.run()
     if summary:  # the other processes of a multi-GPU launch return an empty summary
         print(json.dumps(summary, indent=2))
     return summary
@@ -46,12 +71,28 @@ def train(cfg: CQNASTrainConfig) -> dict:
 
 def main() -> None:
     """Bad input ends with one line naming the field and the fix (the last line printed, exit code 1);
-    a failure inside training keeps its traceback (a bug), unless it is a UserError (e.g. the hub push)."""
+    a failure inside training keeps its traceback (a bug), unless it is a UserError (e.g. the hub push).
+    A stop (Ctrl-C, SIGTERM) ends with the line saying what is saved and how to resume (exit 130 / 143)."""
     register_third_party_plugins()  # `lerobot_env_*` packages register their --env.type (as in lerobot-eval)
-    cfg = run_reporting(parse_train_config, PROG, SETUP_ERRORS)
-    trainer = run_reporting(lambda: prepare(cfg), PROG, SETUP_ERRORS)
-    with sigterm_as_interrupt():  # a scheduler's stop or `kill` saves the state reached, as Ctrl-C does
-        summary = run_reporting(trainer.run, PROG, (UserError,))
+    trainer = None
+    with handle_stop_signals():
+        try:
+            cfg = run_reporting(parse_train_config, PROG, SETUP_ERRORS)
+            trainer = run_reporting(lambda: prepare(cfg), PROG, SETUP_ERRORS)
+            with trainer.run_lock, stops_at_consistent_points():  # a stop waits for a consistent point
+                summary = run_reporting(trainer.run, PROG, (UserError,))
+        except Exception as exc:
+            if stop_signal() is None:  # a bug: its traceback
+                raise
+            stop = exc  # what a stop broke on its way (an env worker that SIGTERM ended)
+        except KeyboardInterrupt as exc:
+            stop = exc
+        else:
+            stop = None
+    if stop is not None:
+        line, code = stop_line(PROG, trainer, stop)
+        print(line, file=sys.stderr, flush=True)
+        sys.exit(code)
     if summary:
         print(json.dumps(summary, indent=2))
 

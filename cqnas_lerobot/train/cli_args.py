@@ -10,12 +10,12 @@ from collections.abc import Sequence
 import draccus
 from lerobot.configs import parser
 
+from cqnas_lerobot.train.cli_help import print_scoped_help
 from cqnas_lerobot.train.config import CQNASTrainConfig
 
 HELP_EPILOG = """
 Policy:
-  --policy.type cqnas     train a new CQN-AS policy (the only type cqnas-train trains); its options are the
-                          --policy.* ones above (cqnas_lerobot/policy/configuration_cqnas.py)
+  --policy.type cqnas     train a new CQN-AS policy (the only type cqnas-train trains; its options: --policy.* above)
   --policy.path PATH      start from an existing CQN-AS policy folder or hub id instead (+ --policy.* overrides)
 
 Examples:
@@ -25,11 +25,12 @@ Examples:
 
 
 def print_help(cli_args: Sequence[str]) -> None:
-    """LeRobot's scoped help; without a policy choice it is scoped to cqnas (else no --policy.* is listed)."""
+    """LeRobot's scoped help, one line per option; without a policy choice it is scoped to cqnas (else no
+    --policy.* is listed)."""
     args = list(cli_args)
     if not parser.get_type_arg("policy", args) and not parser.get_path_arg("policy", args):
         args.append("--policy.type=cqnas")
-    parser.print_scoped_help(CQNASTrainConfig, args)
+    print_scoped_help(CQNASTrainConfig, args)
     print(HELP_EPILOG)
 
 

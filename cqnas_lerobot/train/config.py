@@ -8,6 +8,7 @@ cqnas-train --config_path=<run>/train_config.json --resume=true
 from __future__ import annotations
 
 import datetime as dt
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,9 +19,35 @@ from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.data.sampler import SAMPLINGS
 from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
 from cqnas_lerobot.envs.lerobot_envs import AnyEnvConfig
+from cqnas_lerobot.run_lock import LOCK_NAME
 from cqnas_lerobot.train.resume import check_resume
 
 TRAIN_CONFIG_NAME = "train_config.json"
+
+# The numeric flags that count or divide, with their least value: checked before any folder is written (a
+# --log_freq=0 would otherwise divide by zero after the first update, inside a half-made run folder).
+MIN_VALUES = {
+    "seed": 0, "offline_steps": 0, "online_steps": 0, "batch_size": 1, "n_envs": 1, "warmup_steps": 0,
+    "eval_freq": 0, "eval_episodes": 0, "eval_n_envs": 1, "eval_seed": 0, "max_episode_steps": 0,
+    "video_episodes": 0, "save_freq": 0, "keep_checkpoints": 0, "log_freq": 1, "num_threads": 0,
+}  # fmt: skip
+MIN_HINTS = {
+    "log_freq": " (log the losses every N updates; 1 logs every update)",
+    "seed": " (numpy and gymnasium take non-negative seeds)",
+    "eval_seed": " (numpy and gymnasium take non-negative seeds)",
+}
+
+
+def check_policy_type(policy_path: str) -> None:
+    """`--policy.path` must hold a CQN-AS policy; said before its `--policy.*` overrides are parsed, which for
+    another type end in argparse's "unrecognized arguments"."""
+    policy_type = PreTrainedConfig.from_pretrained(policy_path).type
+    if policy_type != "cqnas":
+        raise ValueError(
+            f"--policy.path={policy_path} holds a '{policy_type}' policy: cqnas-train trains only "
+            f"--policy.type=cqnas (its --policy.* options do not apply); point --policy.path at a CQN-AS "
+            f"policy folder, or start anew with --policy.type=cqnas"
+        )
 
 
 @dataclass
@@ -99,6 +126,8 @@ class CQNASTrainConfig:
         policy_path = parser.get_path_arg("policy")
         if policy_path:
             overrides = parser.get_cli_overrides("policy") or []
+            if overrides:  # parsed against the folder's own type: another type's parser rejects CQN-AS flags
+                check_policy_type(policy_path)
             self.policy = PreTrainedConfig.from_pretrained(policy_path, cli_overrides=overrides)
             self.policy.pretrained_path = Path(policy_path)
 
@@ -108,23 +137,27 @@ class CQNASTrainConfig:
         return self.online_steps > 0 or self.eval_episodes > 0
 
     def validate(self) -> None:
+        """Every check before work: the values, then the run folder (cli.prepare locks it in between)."""
+        self.validate_values()
+        self.validate_output_dir()
+
+    def validate_values(self) -> None:
+        """The flags alone, before anything is written: each refusal is one line naming the flag."""
         if self.policy is None:
             raise ValueError("no policy: pass --policy.type=cqnas or --policy.path=<folder or hub id>")
         if self.policy.type != "cqnas":
-            raise ValueError(f"--policy.type={self.policy.type}: cqnas-train trains only --policy.type=cqnas")
-        for name in (
-            "offline_steps",
-            "online_steps",
-            "warmup_steps",
-            "eval_freq",
-            "save_freq",
-            "keep_checkpoints",
-            "max_episode_steps",
-        ):
-            if getattr(self, name) < 0:
-                raise ValueError(f"--{name}={getattr(self, name)} must be >= 0")
-        if self.batch_size < 1 or self.n_envs < 1 or self.eval_episodes < 0 or self.utd_ratio <= 0:
-            raise ValueError("--batch_size and --n_envs must be >= 1, --eval_episodes >= 0, --utd_ratio > 0")
+            source = (
+                f"--policy.path={self.policy.pretrained_path} holds a '{self.policy.type}' policy"
+                if self.policy.pretrained_path
+                else f"--policy.type={self.policy.type}"
+            )
+            raise ValueError(f"{source}: cqnas-train trains only --policy.type=cqnas")
+        for name, low in MIN_VALUES.items():
+            value = getattr(self, name)
+            if value < low:
+                raise ValueError(f"--{name}={value} must be >= {low}{MIN_HINTS.get(name, '')}")
+        if not (self.utd_ratio > 0 and math.isfinite(self.utd_ratio)):
+            raise ValueError(f"--utd_ratio={self.utd_ratio} must be a number > 0 (e.g. 1 or 0.5)")
         if self.eval_episodes == 0 and self.online_steps > 0:
             raise ValueError(
                 f"--eval_episodes=0 (no env) but --online_steps={self.online_steps}: online fine-tuning needs "
@@ -140,7 +173,13 @@ class CQNASTrainConfig:
             stamp = dt.datetime.now().strftime("%Y-%m-%d/%H-%M-%S")
             self.output_dir = Path("outputs/train") / f"{stamp}_{self.job_name}"
         self.output_dir = Path(self.output_dir)
-        if not self.resume and self.output_dir.exists() and any(self.output_dir.iterdir()):
+
+    def validate_output_dir(self) -> None:
+        """A new run needs an empty folder; a resume needs a checkpoint that fits the budgets."""
+        written = (
+            [p for p in self.output_dir.iterdir() if p.name != LOCK_NAME] if self.output_dir.is_dir() else []
+        )
+        if not self.resume and written:
             raise FileExistsError(
                 f"--output_dir={self.output_dir} already exists: pick a new one, or pass --resume=true"
             )

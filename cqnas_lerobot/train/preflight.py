@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import logging
 
+import numpy as np
 from lerobot.configs import FeatureType, PolicyFeature
 
+from cqnas_lerobot import action_range
 from cqnas_lerobot.batch_layout import ACTION, OBS_STATE, is_image_key
 from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.data.loader import OfflineData, resolve_camera_key
@@ -188,3 +190,34 @@ def check_env(env_cfg, make_envs, observe, seed: int, inputs: dict, outputs: dic
         envs.close()
         raise
     return envs
+
+
+def dataset_action_range(cfg: DatasetConfig, data: OfflineData | None = None):
+    """(min, max) per action dimension as training will see it: the dataset's stats (meta/stats.json, read
+    before any frame is decoded) or the loaded actions, after `--dataset.rescale_actions`. None: unknown."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    if data is not None:
+        rng = action_range.stats_range(data.meta_stats.get(cfg.action_key))
+        return rng or (data.actions.min(0), data.actions.max(0))
+    try:
+        rng = action_range.stats_range(
+            LeRobotDatasetMetadata(cfg.repo_id, root=cfg.root).stats.get(cfg.action_key)
+        )
+    except Exception:  # noqa: BLE001 - the loader reports an unreadable dataset itself
+        return None
+    if rng is not None and cfg.rescale_actions is not None:
+        return tuple(np.full_like(rng[0], v) for v in cfg.rescale_actions)
+    return rng
+
+
+def check_action_range(cfg: DatasetConfig, env_cfg, envs, data: OfflineData | None = None) -> None:
+    """The dataset's actions must lie in the env's action box (one line naming both and the fix); the
+    envs are closed when refused."""
+    if (rng := dataset_action_range(cfg, data)) is None:
+        return
+    try:
+        action_range.check_against_box(*rng, envs.single_action_space, _env_name(env_cfg), env_cfg.type)
+    except action_range.ActionRangeError:
+        envs.close()
+        raise

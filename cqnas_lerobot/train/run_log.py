@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 from pathlib import Path
 
 # A bare Figure draws with the Agg canvas: no pyplot, so importing this module leaves the user's backend
@@ -12,10 +13,25 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 
+def private_tmp(path: Path) -> Path:
+    """A temporary name beside `path` that no other writer uses (a fixed name let two processes replace
+    each other's file: FileNotFoundError), with `path`'s suffix (matplotlib picks the format from it)."""
+    return path.with_name(f".{path.stem}.{os.getpid()}-{threading.get_ident()}.tmp{path.suffix}")
+
+
+def replace_atomically(path: Path, write) -> None:
+    """`write(tmp)`, then rename it over `path`: a reader sees the old file or the new one, never a part."""
+    tmp = private_tmp(Path(path))
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def write_jsonl_atomic(path: Path, rows: list[dict]) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    os.replace(tmp, path)
+    replace_atomically(path, lambda tmp: tmp.write_text("".join(json.dumps(r) + "\n" for r in rows)))
 
 
 def read_jsonl(path: Path) -> list[dict]:
@@ -109,6 +125,4 @@ def plot_learning_curve(history: list[dict], path: Path) -> None:
     ax.legend(loc="lower right")
     ax.set_title("cqnas-train learning curve")
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=100)
-    os.replace(tmp, path)
+    replace_atomically(Path(path), lambda tmp: fig.savefig(tmp, dpi=100))

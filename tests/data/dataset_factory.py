@@ -77,3 +77,41 @@ def write_dataset(
         ds.save_episode()
     ds.finalize()
     return root
+
+
+def scaled_copy(src: Path, dst: Path, factor: float, key: str = "action") -> Path:
+    """A copy of the dataset at `src` whose `key` column, and every stat of it (meta/stats.json and the
+    per-episode stats in meta/episodes), is multiplied by `factor` > 0: the same robot in other units."""
+    import json
+    import shutil
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    shutil.copytree(src, dst)
+
+    def scaled(column: pa.ChunkedArray) -> pa.Array:
+        col = column.combine_chunks()
+        values = np.asarray(col.flatten()) * factor if pa.types.is_fixed_size_list(col.type) else None
+        if values is None:
+            values = np.asarray(col.to_pylist(), dtype=np.float64) * factor
+            return pa.array(values.tolist(), type=col.type)
+        return pa.FixedSizeListArray.from_arrays(
+            pa.array(values, type=col.type.value_type), col.type.list_size
+        )
+
+    for path in sorted((dst / "data").glob("*/*.parquet")):
+        table = pq.read_table(path)
+        table = table.set_column(table.schema.get_field_index(key), key, scaled(table.column(key)))
+        pq.write_table(table, path)
+    for path in sorted((dst / "meta" / "episodes").glob("*/*.parquet")):
+        table = pq.read_table(path)
+        for name in table.column_names:
+            if name.startswith(f"stats/{key}/") and not name.endswith("/count"):
+                table = table.set_column(table.schema.get_field_index(name), name, scaled(table.column(name)))
+        pq.write_table(table, path)
+    stats_path = dst / "meta" / "stats.json"
+    stats = json.loads(stats_path.read_text())
+    stats[key] = {k: v if k == "count" else (np.asarray(v) * factor).tolist() for k, v in stats[key].items()}
+    stats_path.write_text(json.dumps(stats, indent=4))
+    return dst
