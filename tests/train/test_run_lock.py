@@ -7,7 +7,7 @@ import os
 import signal
 import socket
 import sys
-import threading
+from pathlib import Path
 
 import pytest
 
@@ -130,25 +130,28 @@ def test_a_second_datagen_on_a_dataset_folder_is_refused(capsys, tmp_path, other
     assert lock_path(root, beside=True).is_file()
 
 
-def test_learning_curve_writers_do_not_share_a_temporary_file(tmp_path):
-    """Two writers of learning_curve.png (two resumed runs, before the lock) renamed each other's
-    learning_curve.tmp.png away: FileNotFoundError."""
+def _plot_repeatedly(path: str, errors) -> None:  # a forked child: one more writer of the curve
     history = [
         {"phase": "offline", "update": 10 * i, "env_step": 0, "success_rate": 0.1 * i} for i in range(5)
     ]
-    path, errors = tmp_path / "learning_curve.png", []
+    try:
+        for _ in range(15):
+            plot_learning_curve(history, Path(path))
+        errors.put("")
+    except Exception as e:  # noqa: BLE001 - reported to the test
+        errors.put(repr(e))
 
-    def write():
-        try:
-            for _ in range(15):
-                plot_learning_curve(history, path)
-        except Exception as e:  # noqa: BLE001 - collected for the assertion
-            errors.append(e)
 
-    threads = [threading.Thread(target=write) for _ in range(3)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert errors == []
+def test_learning_curve_writers_do_not_share_a_temporary_file(tmp_path):
+    """Two processes writing learning_curve.png (two resumed runs, before the lock) renamed each other's
+    learning_curve.tmp.png away: FileNotFoundError."""
+    context = multiprocessing.get_context("fork")
+    errors = context.Queue()
+    writers = [context.Process(target=_plot_repeatedly, args=(str(tmp_path / "learning_curve.png"), errors))
+               for _ in range(3)]  # fmt: skip
+    for w in writers:
+        w.start()
+    for w in writers:
+        w.join()
+    assert [errors.get() for _ in writers] == ["", "", ""]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["learning_curve.png"]  # no temporary left
