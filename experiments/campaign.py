@@ -30,13 +30,17 @@ from experiments import common, main_comparison  # noqa: E402
 SEEDS = 5
 TASKS = ["push-v3", "pick-place-v3"]  # not drawer-open-v3: every method at the ceiling there (README)
 NOISES = ["noisy", "very_noisy"]
-METHODS = ["cqnas_k4", "cqnas_k16", "cqn", "cqnas_k1", "act"]
+METHODS = ["cqnas_k4", "cqnas_k16", "cqn", "cqnas_k1", "act", "cqnas_k4_act_prior"]
 OFFLINE_STEPS = 300
 ONLINE_STEPS = 10_000
 EVAL_FREQ = 1000  # env steps between evaluations
 EVAL_EPISODES = 20
 CQNAS = ["cqnas_k4", "cqnas_k16"]  # compared against the two baselines and the ablation below
 REFERENCES = ["act", "cqn", "cqnas_k1"]  # K=1: the same critic without the action sequence
+PRIOR = "cqnas_k4_act_prior"  # CQN-AS K=4 choosing between its sequence and the cell's ACT's (IBRL-style)
+COMPARISONS = [(a, b) for a in CQNAS for b in REFERENCES] + [
+    (PRIOR, "act"), (PRIOR, "cqnas_k4"), (PRIOR, "cqn"), (PRIOR, "cqnas_k4_act_prior_acting"),
+]  # fmt: skip
 
 
 def parse(argv):
@@ -94,11 +98,9 @@ def comparisons(records: list[dict], task: str) -> list[dict]:
     from cqnas_lerobot.stats import iqm_difference_ci, probability_of_improvement_ci
 
     rows = []
-    for a in CQNAS:
-        for b in REFERENCES:
-            sa, sb = _scores(records, a, task), _scores(records, b, task)
-            if len(sa) == 0 or len(sb) == 0:
-                continue
+    for a, b in COMPARISONS:
+        sa, sb = _scores(records, a, task), _scores(records, b, task)
+        if len(sa) and len(sb):
             rows.append({"task": task, "a": a, "b": b, "n": (len(sa), len(sb)),
                          "iqm_diff": iqm_difference_ci(sa, sb), "p_improve": probability_of_improvement_ci(sa, sb)})  # fmt: skip
     return rows
@@ -137,6 +139,31 @@ def _curve_points(record: dict) -> list[tuple[int, float]]:
     ]
 
 
+def bc_prior_table(records: list[dict]) -> list[str]:
+    """Markdown, per BC-prior run: its ACT alone, the hybrid after the offline phase (it can always take ACT's
+    sequence) and at the end, and how often BC's sequence was taken (acting, TD target, final evaluation)."""
+    runs = sorted(
+        (r for r in records if r.get("act_success") is not None), key=lambda r: (r["method"], r["seed"])
+    )
+    if not runs:
+        return []
+    lines = ["| BC-prior run | seed | its ACT alone | hybrid after offline | hybrid final | BC taken: acting (online "
+             "mean) | TD target (mean) | final evaluation | wall-clock: critic + ACT training (s) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for r in runs:
+        share = r.get("bc_share") or []
+        acting = [x["acting"] for x in share if x.get("acting") is not None]
+        target = [x["target"] for x in share if x.get("target") is not None]
+        final = next(
+            (e.get("bc_share") for e in reversed(r.get("curve") or []) if e.get("bc_share") is not None), None
+        )
+        mean = lambda xs: f"{np.mean(xs):.2f}" if xs else "-"  # noqa: E731
+        lines.append(f"| {r['label']} | {r['seed']} | {r['act_success']:.2f} | {r['offline_success']:.2f} | "
+                     f"{r['final_success']:.2f} | {mean(acting)} | {mean(target)} | "
+                     f"{'-' if final is None else f'{final:.2f}'} | {r['critic_wall_s']:.0f} + {r['act_train_wall_s']:.0f} |")  # fmt: skip
+    return lines
+
+
 def start_state_table(records: list[dict]) -> list[str]:
     """Markdown: per held-out evaluation episode (the same start states for every run), how many of each
     method's seeds solve it at the end: whether methods fail on the same start states or on different ones."""
@@ -164,13 +191,13 @@ def report(records_by_noise: dict[str, list[dict]], records_dir: Path) -> dict:
             result[f"{noise}/{task}"] = {"summary": rows, "comparisons": comps}
             lines += [f"## {task}, {noise} demos", "", common.markdown_table(rows), ""]
             if comps:  # none where the records hold no reference method (e.g. one method at a longer budget)
-                lines += ["| CQN-AS | vs | runs | IQM difference [95% CI] | P(improvement) [95% CI] |",
+                lines += ["| method | vs | runs | IQM difference [95% CI] | P(improvement) [95% CI] |",
                           "| --- | --- | --- | --- | --- |"]  # fmt: skip
             for c in comps:
                 d, p = c["iqm_diff"], c["p_improve"]
                 lines.append(f"| {_label(mine, c['a'])} | {_label(mine, c['b'])} | {c['n'][0]} + {c['n'][1]} | {d[0]:+.2f} [{d[1]:+.2f}, "
                              f"{d[2]:+.2f}] | {p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}] |")  # fmt: skip
-            lines += ["", *start_state_table(mine)]
+            lines += ["", *bc_prior_table(mine), "", *start_state_table(mine)]
             labelled = {_label(mine, m): c for m, c in curves(mine, task).items()}
             plot_curves(labelled, records_dir / f"curves_{noise}_{task}.png", f"{task}, {noise}")
             lines += ["", f"![curves](curves_{noise}_{task}.png)", ""]
@@ -202,7 +229,7 @@ def plot_profiles(records: list[dict], path: Path, noise: str) -> None:
     """Performance profiles over tasks x seeds (rliable): fraction of runs with final success > tau."""
     from cqnas_lerobot.stats import performance_profiles
 
-    tasks = list(dict.fromkeys(r["task"] for r in records))
+    tasks = [t for t in TASKS if any(r["task"] == t for r in records)]  # the claim's cells only
     scores = {}
     for method in dict.fromkeys(r["method"] for r in records):
         per_task = [_scores(records, method, t) for t in tasks]

@@ -44,7 +44,13 @@ def test_act_prior_trains_exports_and_runs_under_lerobot_eval(reach_state_datase
     # every demo row has the ACT's first K actions, computed once at load (the target looks them up)
     expected = trainer.policy.bc.raw_proposals(offline.row_frames())
     torch.testing.assert_close(torch.from_numpy(offline._proposals), expected)
-    assert trainer.replay.sample(8, np.random.default_rng(0))[BC_PROPOSAL].shape == (16, 4, 4)
+    raw = trainer.replay.sample(8, np.random.default_rng(0))
+    assert raw[BC_PROPOSAL].shape == (16, 4, 4)
+    # lerobot-train's batches carry no stored proposal: it is proposed from o_{t+H}, the same numbers
+    pre = trainer.pre({k: v for k, v in raw.items() if k != BC_PROPOSAL})
+    slot = policy.frame_stack - 1 + policy.horizon
+    torch.testing.assert_close(trainer.policy.bc.with_bootstrap_proposal(pre, slot)[BC_PROPOSAL],
+                               trainer.policy.bc.to_critic(raw[BC_PROPOSAL]))  # fmt: skip
     summary = trainer.run()
     online = trainer.replay.online
     assert online.num_episodes >= 1  # its rows (frames and the final observation) have theirs too
@@ -73,3 +79,32 @@ def test_act_prior_trains_exports_and_runs_under_lerobot_eval(reach_state_datase
     assert proc.returncode == 0, proc.stderr[-2000:]
     info = json.loads((out / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 1
+
+
+def test_lerobot_train_offline_with_act_prior(reach_state_dataset, tmp_path):
+    """lerobot-train --policy.type=cqnas --policy.bc_policy_path=<ACT>: the offline phase with the prior (its
+    proposals at o_{t+H} made per batch); the checkpoint carries the ACT."""
+    from lerobot.scripts import lerobot_train
+
+    stats = json.loads((Path(reach_state_dataset.root) / "meta" / "stats.json").read_text())
+    stats = {
+        k: {s: np.asarray(v, np.float32) for s, v in stats[k].items()}
+        for k in ("action", "observation.state")
+    }
+    act = make_act_folder(tmp_path / "act", 39, 4, stats, chunk=8)
+    out = tmp_path / "lt"
+    args = [
+        "lerobot-train", "--policy.type=cqnas", f"--dataset.repo_id={reach_state_dataset.repo_id}",
+        f"--dataset.root={reach_state_dataset.root}", "--policy.device=cpu", "--policy.push_to_hub=false",
+        "--policy.frame_stack=1", "--policy.action_sequence=4", "--policy.hidden_dim=32",
+        f"--policy.bc_policy_path={act}", "--policy.bc_input_aliases=[observation.environment_state=observation.state]",
+        "--steps=3", "--batch_size=4", "--num_workers=0", "--save_freq=3", "--log_freq=1", f"--output_dir={out}",
+    ]  # fmt: skip
+    saved, sys.argv = sys.argv, args
+    try:
+        lerobot_train.main()
+    finally:
+        sys.argv = saved
+    folder = out / "checkpoints" / "last" / "pretrained_model"
+    assert (folder / BC_FOLDER / "model.safetensors").is_file()
+    assert CQNASPolicy.from_pretrained(folder).bc is not None

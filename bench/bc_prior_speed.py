@@ -1,0 +1,137 @@
+"""What a BC prior (IBRL-style: LeRobot's ACT proposes, the critic chooses) costs CQN-AS on this machine.
+
+    python bench/bc_prior_speed.py             # the campaign's state setting (obs 39, D 4, K 4, h128, batch 64+64)
+    python bench/bc_prior_speed.py --repeats 5
+
+Rows, each measured in the same run as the plain CQN-AS it is compared with (the CPU model changes between
+machines, so only the ratios carry over): one update (forward with the TD target, backward, AdamW) where
+the bootstrap also scores the stored BC proposal at s'; one acting step (select_action, one env) where ACT
+proposes and both sequences are scored; and proposing for stored frames (once per demo frame at load, once
+per online frame when its episode is stored). ACT is the campaign's (dim 128, ff 512, 2 + 1 layers, chunk 16).
+"""
+
+import argparse
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from lerobot.configs.types import FeatureType, PolicyFeature  # noqa: E402
+from lerobot.policies.act.configuration_act import ACTConfig  # noqa: E402
+from lerobot.policies.act.modeling_act import ACTPolicy  # noqa: E402
+from lerobot.policies.factory import make_pre_post_processors  # noqa: E402
+
+from cqnas_lerobot import batch_layout as bl  # noqa: E402
+from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy  # noqa: E402
+from cqnas_lerobot.policy.bc_prior import raw_key  # noqa: E402
+
+STATE_DIM, ACTION_DIM, BATCH = 39, 4, 128  # 64 from all data + 64 demos, the campaign's
+RECIPE = dict(frame_stack=1, action_sequence=4, hidden_dim=128, feature_dim=64, use_dueling=False,
+              use_distributional=False, backup="n_step", n_step=3, critic_target_tau=1.0,
+              critic_target_update_freq=100)  # fmt: skip
+ACT = dict(chunk_size=16, n_action_steps=1, temporal_ensemble_coeff=0.01, dim_model=128, dim_feedforward=512,
+           n_heads=4, n_encoder_layers=2, n_vae_encoder_layers=2, pretrained_backbone_weights=None)  # fmt: skip
+ENV_STATE = "observation.environment_state"
+
+
+def stats() -> dict:
+    vec = lambda d, lo, hi: {"min": np.full(d, lo, np.float32), "max": np.full(d, hi, np.float32),  # noqa: E731
+                             "mean": np.zeros(d, np.float32), "std": np.ones(d, np.float32)}  # fmt: skip
+    return {
+        bl.ACTION: vec(ACTION_DIM, -1, 1),
+        bl.OBS_STATE: vec(STATE_DIM, -3, 3),
+        ENV_STATE: vec(STATE_DIM, -3, 3),
+    }
+
+
+def write_act(folder: Path) -> Path:
+    cfg = ACTConfig(input_features={bl.OBS_STATE: PolicyFeature(FeatureType.STATE, (STATE_DIM,)),
+                                    ENV_STATE: PolicyFeature(FeatureType.ENV, (STATE_DIM,))},
+                    output_features={bl.ACTION: PolicyFeature(FeatureType.ACTION, (ACTION_DIM,))},
+                    device="cpu", **ACT)  # fmt: skip
+    ACTPolicy(cfg).save_pretrained(folder)
+    for processor in make_pre_post_processors(cfg, dataset_stats=stats()):
+        processor.save_pretrained(folder)
+    return folder
+
+
+def policy(act: Path | None) -> CQNASPolicy:
+    prior = dict(bc_policy_path=str(act), bc_input_aliases=[f"{ENV_STATE}={bl.OBS_STATE}"]) if act else {}
+    cfg = CQNASConfig(device="cpu", input_features={bl.OBS_STATE: PolicyFeature(FeatureType.STATE, (STATE_DIM,))},
+                      output_features={bl.ACTION: PolicyFeature(FeatureType.ACTION, (ACTION_DIM,))},
+                      **RECIPE, **prior)  # fmt: skip
+    return CQNASPolicy(cfg, dataset_stats=stats())
+
+
+def batch(p: CQNASPolicy, with_proposal: bool) -> dict:
+    t, k = 1 + p.config.horizon, p.config.action_sequence
+    out = {bl.OBS_STATE: torch.randn(BATCH, t, STATE_DIM), bl.ACTION: torch.rand(BATCH, k, ACTION_DIM) * 2 - 1,
+           bl.REWARD: (torch.rand(BATCH, p.config.horizon) > 0.9).float(), bl.DEMO: torch.arange(BATCH) >= 64}  # fmt: skip
+    if with_proposal:  # cqnas-train's replay: the stored proposal at s' (raw units)
+        out[bl.BC_PROPOSAL] = torch.rand(BATCH, k, ACTION_DIM) * 2 - 1
+    return out
+
+
+def seconds(fn, repeats: int, warmup: int = 3) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--repeats", type=int, default=3, help="timed blocks per row (the median is shown)")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    with tempfile.TemporaryDirectory() as tmp:
+        plain, hybrid = policy(None), policy(write_act(Path(tmp) / "act"))
+        rows = []
+        for name, per in (("update (batch 64 + 64)", 20), ("acting step (1 env)", 100)):
+            times = []
+            for p in (plain, hybrid):
+                opt = torch.optim.AdamW(p.get_optim_params(), lr=5e-5)
+                b = batch(p, p.bc is not None)
+                obs = {bl.OBS_STATE: torch.randn(1, STATE_DIM)}
+                if p.bc is not None:
+                    obs[raw_key(bl.OBS_STATE)] = obs[bl.OBS_STATE]
+
+                def step(p=p, opt=opt, b=b, obs=obs, per=per, name=name):
+                    for _ in range(per):
+                        if name.startswith("update"):
+                            loss, _ = p.train()(b)
+                            opt.zero_grad()
+                            loss.backward()
+                            opt.step()
+                        else:
+                            p.eval().select_action(obs)
+
+                times.append(seconds(step, args.repeats) / per * 1e3)
+            rows.append((name, *times))
+        frames = {bl.OBS_STATE: np.random.default_rng(0).normal(size=(2000, STATE_DIM)).astype(np.float32)}
+        per_frame = seconds(lambda: hybrid.bc.raw_proposals(frames), args.repeats, warmup=1) / 2000 * 1e3
+    print(f"BC prior cost: {platform.processor() or platform.machine()}, torch {torch.__version__}, "
+          f"{args.threads} thread(s), median of {args.repeats}\n")  # fmt: skip
+    print("| what | plain CQN-AS K=4 (ms) | + ACT prior (ms) | ratio |")
+    print("| --- | --- | --- | --- |")
+    for name, a, b in rows:
+        print(f"| {name} | {a:.2f} | {b:.2f} | {b / a:.2f}x |")
+    print(f"| ACT proposal per stored frame (batches of 512) | - | {per_frame:.3f} | - |")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
