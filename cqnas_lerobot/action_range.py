@@ -138,7 +138,7 @@ def warn_without_env(stats: dict | None, source: str) -> None:
         log.warning(
             "%s: the dataset's actions span %s, outside [-1, 1]; lerobot-train has no env to check them "
             "against: evaluate in an env that executes this range (Meta-World and LIBERO clip to [-1, 1]; "
-            "cqnas-train checks it, and --dataset.rescale_actions=[-1,1] maps the range there)",
+            "cqnas-train checks the range against its env, and its --dataset.rescale_actions=[-1,1] maps it there)",
             source, span(lo, hi),
         )  # fmt: skip
 

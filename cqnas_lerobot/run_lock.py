@@ -39,7 +39,8 @@ def lock_path(folder: Path, beside: bool) -> Path:
 
 
 def _describe(holder: dict) -> str:
-    command = f" ({holder['command']})" if holder.get("command") else ""
+    text = holder.get("command") or ""
+    command = f" ({text[:77]}...)" if len(text) > 80 else f" ({text})" if text else ""
     return (
         f"process {holder.get('pid', '?')} on {holder.get('host', '?')}, since {holder.get('started', '?')}"
         f"{command}"

@@ -36,8 +36,11 @@ def check_policy_folder(path) -> None:
     folder = Path(path)
     if not folder.is_dir() or not (missing := missing_files(folder)):
         return
+    what = " and ".join(
+        w for w, hit in (("weights", WEIGHTS in missing), ("normaliser state", missing != [WEIGHTS])) if hit
+    )
     raise FileNotFoundError(
-        f"policy folder {folder} lacks {', '.join(missing)} (the policy's weights and normaliser state): copy "
-        f"the whole folder again, or point --policy.path at a complete one (cqnas-train exports <run>/policy; "
-        f"each checkpoint holds <run>/checkpoints/<tag>/pretrained_model)"
+        f"policy folder {folder} lacks {', '.join(missing)} (the policy's {what}): copy the whole folder "
+        f"again, or point --policy.path at a complete one (cqnas-train exports <run>/policy; each checkpoint "
+        f"holds <run>/checkpoints/<tag>/pretrained_model)"
     )
