@@ -117,7 +117,10 @@ def plot_learning_curve(history: list[dict], path: Path) -> None:
     if online:
         xs = [n_off + h["env_step"] for h in online]
         ax.plot(xs, [h["success_rate"] for h in online], "o-", label="online (env steps)")
-    ax.axvline(n_off, color="grey", ls="--", lw=1)
+    # The offline phase shaded and its end marked: left of the line x counts updates, right of it env steps.
+    if n_off:
+        ax.axvspan(0, n_off, color="grey", alpha=0.12, lw=0, label="offline phase")
+    ax.axvline(n_off, color="grey", ls="--", lw=1, label=f"offline phase ends ({n_off} updates)")
     ax.set_xlabel("offline updates, then online environment steps")
     ax.set_ylabel("evaluation success rate")
     ax.set_ylim(-0.05, 1.05)
