@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from experiments import common  # noqa: E402
 from experiments.common import Method, Run  # noqa: E402
+from experiments.common.modes import CQNAS_MODES  # noqa: E402
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 5
@@ -35,13 +36,7 @@ ONLINE_STEPS = 1500
 EVAL_EPISODES = 10
 DATASET_EPISODES = 20
 NOISE = "noisy"
-MODES = {  # folder-safe id -> CQNASConfig overrides
-    "te_m0.01": {"execution": "temporal_ensemble", "temporal_ensemble_m": 0.01},
-    "te_m0.1": {"execution": "temporal_ensemble", "temporal_ensemble_m": 0.1},
-    "te_m1.0": {"execution": "temporal_ensemble", "temporal_ensemble_m": 1.0},
-    "open_loop": {"execution": "open_loop"},
-    "first_action": {"execution": "first_action"},
-}
+MODES = CQNAS_MODES  # folder-safe id -> CQNASConfig overrides
 TRAINED = "cqnas-train"  # the setting name of the training runs (their own final evaluation)
 
 

@@ -76,9 +76,9 @@ def train_act(args, run: Run, run_dir: Path) -> dict:
     act_set = parse_overrides(getattr(args, "act_overrides", []))
     act = {**getattr(args, "act_config", {}), **act_set}
     steps = cqnas_updates(args, run)
-    batch = int(act_set.get("batch_size", 2 * int(_train_option(args, run, "batch_size"))))
+    batch = int(act_set.get("batch_size", 2 * int(train_option(args, run, "batch_size"))))
     act.pop("batch_size", None)
-    episode_length = int(_train_option(args, run, "env.episode_length"))
+    episode_length = int(train_option(args, run, "env.episode_length"))
     data = act_dataset(dataset(args, run.task, run.noise, run.obs), run.obs)
     train_dir, eval_dir = run_dir / "train", run_dir / "eval"
     train_args = act_train_args(args, run, data, train_dir, act, steps, batch)
@@ -130,6 +130,7 @@ def train_act(args, run: Run, run_dir: Path) -> dict:
         + (env_prefix + " " if env_prefix else "") + shlex.join(["lerobot-eval", *eval_args]),
         "run_dir": str(run_dir),
         "policy_dir": str(policy_dir),
+        "config": json.loads((policy_dir / "train_config.json").read_text()),  # lerobot-train's, resolved
         "dataset": dataset_brief(data),
         "launcher": "inprocess" if inproc else "subprocess",
     }  # fmt: skip
@@ -143,13 +144,13 @@ def cqnas_updates(args, run: Run) -> int:
     from cqnas_lerobot.train.online_phase import owed_updates
 
     try:
-        utd = float(_train_option(args, run, "utd_ratio"))
+        utd = float(train_option(args, run, "utd_ratio"))
     except KeyError:  # not in the config file: cqnas-train's default
         utd = next(f.default for f in fields(CQNASTrainConfig) if f.name == "utd_ratio")
     return max(1, args.offline_steps + owed_updates(args.online_steps, utd))  # the online loop's count
 
 
-def _train_option(args, run: Run, key: str):
+def train_option(args, run: Run, key: str):
     """A cqnas-train option as a run would see it: --set, else the CPU size, else the config file."""
     o = OBSERVATIONS[run.obs]
     if key in args.set_dict:

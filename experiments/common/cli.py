@@ -46,6 +46,8 @@ def parse_args(
     )  # fmt: skip
     p.add_argument("--methods", nargs="+", default=methods, help="run only these methods (names)")
     p.add_argument("--inprocess", action="store_true", help="run the tools in this process (no start-up)")
+    p.add_argument("--eval_modes", action="store_true",
+                   help="after each run, evaluate its final policy in every execution mode (experiments/common/modes.py)")  # fmt: skip
     p.add_argument(
         "--records", type=Path, default=None, metavar="DIR",
         help="also keep each finished run's JSON record here (e.g. under results/, committed); a record found "

@@ -14,6 +14,7 @@ from experiments.common.cqnas import cqnas_args, train_cqnas
 from experiments.common.datasets import dataset_ref
 from experiments.common.files import write_json, write_text
 from experiments.common.launch import stop_on_sigterm
+from experiments.common.modes import evaluate_modes
 from experiments.common.spec import Run
 
 
@@ -37,7 +38,13 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
         if kept is not None and kept.exists() and not path.exists():
             write_json(path, json.loads(kept.read_text()))  # finished in an earlier session
         if path.exists():
-            results.append(json.loads(path.read_text()))
+            record = json.loads(path.read_text())
+            if _modes_owed(args, run, record):  # finished before --eval_modes: its policy is still on disk
+                record["modes"] = evaluate_modes(args, run, record, run_dir)
+                for where in filter(None, (path, kept)):
+                    write_json(where, record)
+                print(f"{tag}: execution modes evaluated", flush=True)
+            results.append(record)
             print(f"{tag}: done already", flush=True)
             continue
         reused = find_reusable(args, run, run_dir) if train_fn is None else None
@@ -63,6 +70,11 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
     return results
 
 
+def _modes_owed(args, run: Run, record: dict) -> bool:
+    return (getattr(args, "eval_modes", False) and run.method.kind in ("cqnas", "act", "act_prior")
+            and "modes" not in record and Path(record.get("policy_dir") or "/nonexistent").is_dir())  # fmt: skip
+
+
 def _default_train(run: Run):
     return {"act": train_act, "act_prior": train_with_act_prior}.get(run.method.kind, train_cqnas)
 
@@ -73,6 +85,8 @@ def _train(args, run: Run, run_dir: Path, path: Path, kept: Path | None, tag: st
     failed = path.with_name(path.stem + ".failed.txt")
     try:
         record = fn(args, run, run_dir)
+        if _modes_owed(args, run, record):
+            record["modes"] = evaluate_modes(args, run, record, run_dir)
     except Exception as err:  # recorded (not fatal to the other runs), retried on the next invocation
         write_text(failed, f"{type(err).__name__}: {err}\n")
         print(f"{tag}: FAILED ({type(err).__name__}: {str(err)[:2000]}); see {failed}", flush=True)

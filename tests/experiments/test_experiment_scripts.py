@@ -450,3 +450,26 @@ def test_closed_loop_fit_replays_the_runs_evaluation(main_out, tmp_path):
     states, reference, scale = rng.normal(size=(7, 5)), rng.normal(size=(11, 5)), rng.uniform(0.5, 2, size=5)
     brute = [min(np.sqrt((((s - r) / scale) ** 2).sum()) for r in reference) for s in states]
     np.testing.assert_allclose(closed_loop_fit.nearest_distance(states, reference, scale), brute, rtol=1e-9)
+
+
+def test_act_prior_reuses_the_cells_act_and_every_mode_is_evaluated(main_out, cache):
+    """CQN-AS + ACT prior takes the cell's finished ACT as its BC prior (not trained again); --eval_modes
+    evaluates the hybrid's final policy in every CQN-AS execution mode, and fills in the ACT's modes (finished
+    before, its policy still on disk) through lerobot-eval."""
+    from experiments.common.modes import ACT_MODES, CQNAS_MODES
+
+    act_path = next(main_out.glob("runs/state/act/*/seed0.json"))
+    act_before = json.loads(act_path.read_text())
+    main_comparison.main(
+        tiny(main_out, cache, "--pixel_tasks", "none", "--methods", "act", "cqnas_k4_act_prior", "--eval_modes",
+             *HALF_UTD, *TINY_ACT)
+    )  # fmt: skip
+    hybrid = json.loads(next(main_out.glob("runs/state/cqnas_k4_act_prior/*/seed0.json")).read_text())
+    assert hybrid["act_success"] == act_before["final_success"]
+    assert hybrid["act_train_wall_s"] == act_before["train_wall_s"]  # its training counted, not repeated
+    assert hybrid["config"]["policy"]["bc_policy_path"] == act_before["policy_dir"]
+    assert hybrid["bc_share"] and all(0.0 <= (x["target"] or 0.0) <= 1.0 for x in hybrid["bc_share"])
+    assert set(hybrid["modes"]) == set(CQNAS_MODES)
+    assert all(len(m["successes"]) == 1 for m in hybrid["modes"].values())
+    act = json.loads(act_path.read_text())
+    assert set(act["modes"]) == set(ACT_MODES) and act["final_success"] == act_before["final_success"]

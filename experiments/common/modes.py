@@ -1,0 +1,67 @@
+"""Every execution mode a finished run's policy has, evaluated on the run's own held-out start states.
+
+Only acting changes between modes, so re-evaluating the final policy is cheap next to training it, and one
+set of evaluations answers both "which execution is best for CQN-AS" and "is each method compared at its best".
+CQN-AS (and CQN-AS with a BC prior, whose choice acts on each planned sequence): temporal ensemble m = 0.01 /
+0.1 / 1.0 (the campaign runs m = 0.01), open loop over K, first action. ACT (lerobot-eval flags): its temporal
+ensemble (coefficient 0.01 over the 16-step chunk, the campaign's), first action of a fresh chunk every step,
+open loop over 4 and 16 steps.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from experiments.common import launch
+from experiments.common.act import act_eval_args, train_option
+from experiments.common.evaluation import evaluate_exported
+from experiments.common.spec import Run
+
+CQNAS_MODES = {  # folder-safe id -> CQNASConfig overrides
+    "te_m0.01": {"execution": "temporal_ensemble", "temporal_ensemble_m": 0.01},
+    "te_m0.1": {"execution": "temporal_ensemble", "temporal_ensemble_m": 0.1},
+    "te_m1.0": {"execution": "temporal_ensemble", "temporal_ensemble_m": 1.0},
+    "open_loop": {"execution": "open_loop"},
+    "first_action": {"execution": "first_action"},
+}
+ACT_MODES = {  # id -> lerobot-eval --policy.* flags
+    "ensemble16": {},  # as trained: temporal_ensemble_coeff 0.01, n_action_steps 1
+    "first_action": {"policy.temporal_ensemble_coeff": "null", "policy.n_action_steps": 1},
+    "open_loop4": {"policy.temporal_ensemble_coeff": "null", "policy.n_action_steps": 4},
+    "open_loop16": {"policy.temporal_ensemble_coeff": "null", "policy.n_action_steps": 16},
+}
+DEFAULT_MODE = {"act": "ensemble16"}  # every other method: te_m0.01
+
+
+def default_mode(method_kind: str) -> str:
+    return DEFAULT_MODE.get(method_kind, "te_m0.01")
+
+
+def evaluate_modes(args, run: Run, record: dict, run_dir: Path) -> dict:
+    """{mode: {"success", "successes"}} of the run's final policy, on its evaluation seeds and episode count."""
+    if run.method.kind == "act":
+        return _act_modes(args, run, record, run_dir / "modes")
+    policy_dir = Path(record["policy_dir"])
+    out = {}
+    for mode, overrides in CQNAS_MODES.items():
+        result = evaluate_exported(
+            policy_dir, policy_dir / "train_config.json", args.eval_episodes, overrides
+        )
+        out[mode] = {"success": result["success_rate"], "successes": result["successes"]}
+    return out
+
+
+def _act_modes(args, run: Run, record: dict, folder: Path) -> dict:
+    out, episode_length = {}, int(train_option(args, run, "env.episode_length"))
+    for mode, flags in ACT_MODES.items():
+        eval_dir = folder / mode
+        eval_args, env = act_eval_args(args, run, Path(record["policy_dir"]), eval_dir, episode_length)
+        eval_args += [f"--{k}={v}" for k, v in flags.items()]
+        shutil.rmtree(eval_dir, ignore_errors=True)
+        launch.run_tool("lerobot-eval", eval_args, folder / f"{mode}.log", args.inprocess, env=env)
+        info = json.loads((eval_dir / "eval_info.json").read_text())
+        successes = [bool(s) for t in info.get("per_task", []) for s in t["metrics"].get("successes", [])]
+        out[mode] = {"success": info["overall"]["pc_success"] / 100.0, "successes": successes}
+    return out
