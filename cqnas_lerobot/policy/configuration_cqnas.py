@@ -79,6 +79,11 @@ class CQNASConfig(PreTrainedConfig):
             state-only ACT reads observation.environment_state: `observation.environment_state=observation.state`).
         bc_selection: "argmax" (the higher score; IBRL's default) or "softmax" (draw from softmax(beta * Q)).
         bc_softmax_beta: beta of the "softmax" selection (IBRL: 10).
+        bc_preference: The proposal is taken unless the critic's own sequence scores higher by more than this
+            (Q units), when acting and in the target; 0 is IBRL's plain comparison. The greedy sequence is a
+            max over bins at every (level, step, dimension), so it outscores any one given sequence by the
+            estimation noise alone; `bc_margin` (the gap the demo loss asks of demo bins) keeps BC's sequence
+            where the critic cannot tell the two apart.
         bc_in_target: Also choose between the greedy sequence and the proposal at s' in the TD target (IBRL's
             bootstrap); False: the target bootstraps the greedy sequence only (the acting-only ablation).
         action_margin: Widens the action min/max stats by this fraction of the range on each side before
@@ -148,6 +153,7 @@ class CQNASConfig(PreTrainedConfig):
     bc_input_aliases: list[str] = field(default_factory=list)
     bc_selection: str = "argmax"
     bc_softmax_beta: float = 10.0
+    bc_preference: float = 0.0
     bc_in_target: bool = True
 
     action_margin: float = 0.0
@@ -223,8 +229,10 @@ class CQNASConfig(PreTrainedConfig):
             raise ValueError(f"`critic_target_tau` must be in (0, 1], got {self.critic_target_tau}.")
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"`gamma` must be in (0, 1], got {self.gamma}.")
-        if self.action_margin < 0 or self.random_shift_pad < 0 or self.exploration_std < 0:
-            raise ValueError("`action_margin`, `random_shift_pad` and `exploration_std` must be >= 0.")
+        if min(self.action_margin, self.random_shift_pad, self.exploration_std, self.bc_preference) < 0:
+            raise ValueError(
+                "`action_margin`, `random_shift_pad`, `exploration_std` and `bc_preference` must be >= 0."
+            )
         if self.bc_input_aliases:
             from cqnas_lerobot.policy.bc_prior import parse_aliases
 

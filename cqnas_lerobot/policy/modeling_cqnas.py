@@ -245,8 +245,8 @@ class CQNASPolicy(PreTrainedPolicy):
             return greedy, None
         offered = sequence_logits(self.critic_target, hws, proposal, self.level_ids, cfg.bins)
         dist = cfg.use_distributional
-        take = choose_proposal(sequence_score(greedy, self.support, dist),
-                               sequence_score(offered, self.support, dist), cfg.bc_selection, cfg.bc_softmax_beta)  # fmt: skip
+        take = choose_proposal(sequence_score(greedy, self.support, dist), sequence_score(offered, self.support, dist),
+                               cfg.bc_selection, cfg.bc_softmax_beta, cfg.bc_preference)  # fmt: skip
         return torch.where(take.view(-1, 1, 1, 1, 1), offered, greedy), take
 
     # --------------------------------------------------------------------------------------------- acting
@@ -308,7 +308,7 @@ class CQNASPolicy(PreTrainedPolicy):
                                    self.level_ids, cfg.bins)  # fmt: skip
         score = sequence_score(both, self.support, cfg.use_distributional)
         n = len(own)
-        take = choose_proposal(score[:n], score[n:], cfg.bc_selection, cfg.bc_softmax_beta)
+        take = choose_proposal(score[:n], score[n:], cfg.bc_selection, cfg.bc_softmax_beta, cfg.bc_preference)
         self.bc.count("explore" if explore else "greedy", take)
         return torch.where(take[:, None, None], proposal, own)
 

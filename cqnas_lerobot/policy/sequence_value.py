@@ -43,9 +43,13 @@ def sequence_score(chosen: Tensor, support: Tensor, distributional: bool) -> Ten
     return expected(chosen[:, -1], support, distributional).mean((1, 2))
 
 
-def choose_proposal(own: Tensor, proposal: Tensor, selection: str, beta: float) -> Tensor:
-    """[N] True where the proposal is taken: the higher score ("argmax", ties to the critic's own), or a
-    draw from softmax(beta * [own, proposal]) ("softmax", IBRL's soft variant)."""
+def choose_proposal(
+    own: Tensor, proposal: Tensor, selection: str, beta: float, preference: float = 0.0
+) -> Tensor:
+    """[N] True where the proposal is taken: the higher score, the proposal's raised by `preference`
+    ("argmax", ties to the critic's own), or a draw from softmax(beta * [own, proposal + preference])
+    ("softmax", IBRL's soft variant)."""
+    proposal = proposal + preference
     if selection == "argmax":
         return proposal > own
     probs = torch.softmax(beta * torch.stack([own, proposal], dim=-1).float(), dim=-1)

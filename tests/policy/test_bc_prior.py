@@ -179,3 +179,17 @@ def test_chunk_shorter_than_the_sequence_is_refused(tmp_path, stats):
     short = make_act_folder(tmp_path / "act2", STATE_DIM, ACTION_DIM, stats, chunk=2)
     with pytest.raises(ValueError, match=r"chunk has 2 steps, fewer than .*action_sequence=3"):
         prior_policy(short, stats)
+
+
+@pytest.mark.parametrize("preference", [0.0, 0.01])
+def test_choice_against_brute_force(preference):
+    """The proposal is taken where its score plus the preference beats the critic's own (ties: the own)."""
+    from cqnas_lerobot.policy.sequence_value import choose_proposal
+
+    g = torch.Generator().manual_seed(3)
+    own, proposal = torch.rand(200, generator=g) * 0.05, torch.rand(200, generator=g) * 0.05
+    proposal[:5] = own[:5]  # ties
+    taken = choose_proposal(own, proposal, "argmax", 10.0, preference)
+    expected = [p + preference > o for o, p in zip(own.tolist(), proposal.tolist())]
+    assert taken.tolist() == expected
+    assert (not any(taken[:5].tolist())) if preference == 0 else all(taken[:5].tolist())
