@@ -1,43 +1,61 @@
-"""Checkpoints that are never half-written: each is built in a temporary folder, then renamed into place.
+"""Checkpoints that are never half-written and never run code when read.
 
-<run>/checkpoints/<step>/   pretrained_model/ (LeRobot format: config.json, model.safetensors with the
-                            target critic, processors), training_state.pt (optimizer, RNG states,
-                            counters, eval history), online_buffer.npz
-<run>/checkpoints/last      -> the newest complete one (a symlink switched atomically)
+<run>/checkpoints/<update>_<env_step>/
+    pretrained_model/   LeRobot format: config.json, model.safetensors (target critic included), processors
+    training_state/     optimizer_state.safetensors + optimizer_param_groups.json, rng_state.safetensors
+                        (LeRobot's own helpers and file names), run_state.json (counters, evaluation history,
+                        the trainer's numpy Generator)
+    online_buffer.npz   the online replay (plain arrays, read without pickle)
+    manifest.json       every file's size and sha256, written last (checkpoint_manifest.py)
+<run>/checkpoints/last  -> the newest one written (a symlink, switched atomically)
 
-Only the newest `keep` are kept (each holds the whole online buffer): older ones are renamed to a hidden
-name first, then deleted, so a kill mid-deletion never leaves a partial folder that looks like a checkpoint.
+Each is built in a hidden temporary folder, then renamed into place. Resume takes the newest folder whose
+manifest verifies (`newest_usable`), so a damaged newest checkpoint falls back to the one before it. Only the
+newest `keep` are kept (each holds the whole online buffer): older ones are renamed to a hidden name first,
+then deleted, so a kill mid-deletion never leaves a partial folder that looks like a checkpoint.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import shutil
 from pathlib import Path
 
 import numpy as np
-import torch
+from lerobot.optim.optimizers import load_optimizer_state, save_optimizer_state
+from lerobot.utils.random_utils import load_rng_state, save_rng_state
+
+from cqnas_lerobot.train import checkpoint_manifest as manifest
 
 PRETRAINED_DIR = "pretrained_model"
-STATE_FILE = "training_state.pt"
+TRAINING_STATE_DIR = "training_state"
+RUN_STATE_FILE = "run_state.json"
 BUFFER_FILE = "online_buffer.npz"
+LEGACY_STATE_FILE = "training_state.pt"  # the pickle of checkpoints before manifests (checkpoint_legacy.py)
 
 
-def rng_state(np_rng: np.random.Generator) -> dict:
-    return {
-        "torch": torch.get_rng_state(),
-        "numpy_global": np.random.get_state(),
-        "python": random.getstate(),
-        "np_rng": np_rng.bit_generator.state,
-    }
+def _is_plain(value) -> bool:
+    """What JSON gives back unchanged (a tuple would come back a list, a numpy value not at all)."""
+    if isinstance(value, dict):
+        return all(isinstance(k, str) and _is_plain(v) for k, v in value.items())
+    if isinstance(value, list):
+        return all(_is_plain(v) for v in value)
+    return value is None or type(value) in (str, int, float, bool)
 
 
-def restore_rng_state(state: dict, np_rng: np.random.Generator) -> None:
-    torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy_global"])
-    random.setstate(state["python"])
-    np_rng.bit_generator.state = state["np_rng"]
+def write_training_state(folder: Path, optimizer, state: dict, np_rng_state: dict, optim_state=None) -> None:
+    """Optimizer and the global RNGs (python, numpy, torch) as LeRobot stores them, and the counters,
+    evaluation history and the trainer's Generator as JSON. `optim_state`: a state dict to write instead of
+    `optimizer`'s."""
+    folder.mkdir(parents=True, exist_ok=True)
+    save_optimizer_state(optimizer, folder, optim_state_dict=optim_state)
+    save_rng_state(folder)
+    run_state = {"state": state, "np_rng": np_rng_state, "python_gauss_next": random.getstate()[2]}
+    if not _is_plain(run_state):
+        raise TypeError(f"the run state holds values JSON would not give back unchanged: {run_state}")
+    (folder / RUN_STATE_FILE).write_text(json.dumps(run_state))
 
 
 def save_checkpoint(
@@ -46,7 +64,9 @@ def save_checkpoint(
     policy,
     preprocessor,
     postprocessor,
-    train_state: dict,
+    optimizer,
+    state: dict,
+    np_rng: np.random.Generator,
     buffer_arrays: dict,
     keep: int = 0,
 ) -> Path:
@@ -58,29 +78,64 @@ def save_checkpoint(
     policy.save_pretrained(pretrained)
     preprocessor.save_pretrained(pretrained)
     postprocessor.save_pretrained(pretrained)
-    torch.save(train_state, tmp / STATE_FILE)
+    write_training_state(tmp / TRAINING_STATE_DIR, optimizer, state, np_rng.bit_generator.state)
     np.savez(tmp / BUFFER_FILE, **buffer_arrays)
-    shutil.rmtree(final, ignore_errors=True)
+    manifest.write_manifest(tmp)  # last: the folder is a checkpoint only once every file is in it
+    if final.exists():  # the same counters saved again: out of the way first, deleted once replaced
+        replaced = root / f".deleting-{tag}"
+        shutil.rmtree(replaced, ignore_errors=True)
+        os.replace(final, replaced)
     os.replace(tmp, final)
-    link_tmp = root / ".last-tmp"
-    link_tmp.unlink(missing_ok=True)
-    link_tmp.symlink_to(tag)
-    os.replace(link_tmp, root / "last")
+    point_last_at(root, tag)
     if keep:
         prune_checkpoints(root, keep)
     return final
 
 
+def point_last_at(root: Path, tag: str) -> None:
+    link_tmp = root / ".last-tmp"
+    link_tmp.unlink(missing_ok=True)
+    link_tmp.symlink_to(tag)
+    os.replace(link_tmp, root / "last")
+
+
 def checkpoint_folders(root: Path) -> list[Path]:
-    """Complete checkpoints, oldest first (tags are zero-padded update_envstep counters)."""
+    """Checkpoint folders, oldest first (tags are zero-padded update_envstep counters), complete or not."""
+    if not root.is_dir():
+        return []
     return sorted(
         p for p in root.iterdir() if p.is_dir() and not p.is_symlink() and not p.name.startswith(".")
     )
 
 
+def is_legacy(folder: Path) -> bool:
+    """Written before manifests: its training state is a pickle (checkpoint_legacy.py)."""
+    return (folder / LEGACY_STATE_FILE).is_file() and not (folder / manifest.MANIFEST_FILE).exists()
+
+
+def newest_usable(run_dir: Path) -> tuple[Path | None, list[tuple[str, str]]]:
+    """The newest checkpoint that loads completely (its manifest verifies) or is in the legacy format (its
+    reader decides), and the newer ones skipped, as (name, reason)."""
+    skipped = []
+    for folder in reversed(checkpoint_folders(Path(run_dir) / "checkpoints")):
+        if is_legacy(folder):
+            return folder, skipped
+        reason = manifest.damage(folder)
+        if reason is None:
+            return folder, skipped
+        skipped.append((folder.name, reason))
+    return None, skipped
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The checkpoint `--resume=true` continues from (None when there is none)."""
+    return newest_usable(run_dir)[0]
+
+
 def prune_checkpoints(root: Path, keep: int) -> None:
     current = (root / "last").resolve()
-    for old in checkpoint_folders(root)[:-keep]:
+    complete = [p for p in checkpoint_folders(root) if (p / manifest.MANIFEST_FILE).exists() or is_legacy(p)]
+    for old in complete[:-keep]:
         if old.resolve() == current:
             continue
         doomed = root / f".deleting-{old.name}"
@@ -90,18 +145,25 @@ def prune_checkpoints(root: Path, keep: int) -> None:
         shutil.rmtree(leftover, ignore_errors=True)
 
 
-def latest_checkpoint(run_dir: Path) -> Path | None:
-    last = Path(run_dir) / "checkpoints" / "last"
-    return last.resolve() if last.exists() else None
+def read_run_state(checkpoint: Path) -> dict:
+    return json.loads((checkpoint / TRAINING_STATE_DIR / RUN_STATE_FILE).read_text())
 
 
 def load_counters(checkpoint: Path) -> dict:
     """The run's counters and evaluation history in a checkpoint (update, env_step, evals, ...)."""
-    return torch.load(checkpoint / STATE_FILE, weights_only=False)["state"]
+    return read_run_state(checkpoint)["state"]
 
 
-def load_training_state(checkpoint: Path) -> tuple[dict, dict[str, np.ndarray]]:
-    state = torch.load(checkpoint / STATE_FILE, weights_only=False)
-    with np.load(checkpoint / BUFFER_FILE) as arrays:
+def load_training_state(checkpoint: Path, optimizer) -> tuple[dict, dict, dict[str, np.ndarray]]:
+    """Put the checkpoint's optimizer state into `optimizer` and its RNG states into the process's global
+    RNGs; return (counters, the trainer's Generator state, the online buffer's arrays)."""
+    folder = checkpoint / TRAINING_STATE_DIR
+    run_state = read_run_state(checkpoint)
+    load_optimizer_state(optimizer, folder)
+    load_rng_state(folder)
+    if (gauss := run_state.get("python_gauss_next")) is not None:  # LeRobot's RNG file leaves it out
+        version, internal, _ = random.getstate()
+        random.setstate((version, internal, gauss))
+    with np.load(checkpoint / BUFFER_FILE, allow_pickle=False) as arrays:
         buffer = {k: arrays[k] for k in arrays.files}
-    return state, buffer
+    return run_state["state"], run_state["np_rng"], buffer

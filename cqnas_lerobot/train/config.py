@@ -59,11 +59,16 @@ class CQNASTrainConfig:
         as lerobot-eval builds it. Its keys and shapes must match the dataset's (checked before training).
     policy: `--policy.type=cqnas` (+ dotted overrides) or `--policy.path=<folder or hub id>`.
     output_dir: run folder (checkpoints/, policy/, logs, plots); must not exist unless resuming.
-    resume: continue the run in `output_dir` from its last checkpoint (refused when there is none). A finished
+    resume: continue the run in `output_dir` from its newest checkpoint that loads completely (a damaged newer
+        one is named and moved to `damaged_checkpoints/`; refused when there is none). A finished
         run resumed with a larger `online_steps` (or, before any online step, `offline_steps`) trains on to
         the new budget; a budget below what the checkpoint already ran is refused.
-    allow_fresh_start: with `resume`, start from scratch in `output_dir` when it holds no checkpoint yet (a
-        job relaunched by a scheduler) instead of refusing.
+    allow_fresh_start: with `resume`, start from scratch in `output_dir` when it holds no checkpoint that
+        loads completely (a job relaunched by a scheduler) instead of refusing; nothing is deleted: what an
+        earlier run left there is moved to `<output_dir>/before_fresh_start_<time>/`.
+    trust_checkpoint: with `resume`, read a checkpoint written by an older cqnas-train, whose training state
+        is a pickle (`training_state.pt`), and convert it once to safetensors + JSON. Only for a run folder
+        you trust: a pickle can run code when read, so without this flag such a checkpoint is refused.
     seed: seeds torch, numpy and the online envs; evaluation uses seeds from `eval_seed` on (held out).
     offline_steps: gradient updates on the demonstrations only (BC + Q pretraining).
     online_steps: environment steps of online fine-tuning (summed over the parallel envs).
@@ -99,6 +104,7 @@ class CQNASTrainConfig:
     job_name: str = "cqnas"
     resume: bool = False
     allow_fresh_start: bool = False
+    trust_checkpoint: bool = False
     seed: int = 1000
     offline_steps: int = 2000
     online_steps: int = 2000

@@ -160,11 +160,9 @@ def test_a_stop_mid_run_leaves_a_checkpoint_that_resume_continues(reach_state_da
     assert proc.returncode != 0
     assert "--resume=true" in output, output[-3000:]
 
-    import torch
+    from cqnas_lerobot.train.checkpoint import load_counters
 
-    from cqnas_lerobot.train.checkpoint import STATE_FILE
-
-    state = torch.load(out / "checkpoints" / "last" / STATE_FILE, weights_only=False)["state"]
+    state = load_counters(out / "checkpoints" / "last")
     assert state["update"] >= 15 and state["env_step"] == 0
     resumed = run_cli([f"--config_path={out / 'train_config.json'}", "--resume=true",
                        f"--offline_steps={state['update'] + 5}"])  # fmt: skip

@@ -17,7 +17,8 @@ from safetensors.torch import load_file
 
 from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
 from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy
-from cqnas_lerobot.train.checkpoint import BUFFER_FILE, PRETRAINED_DIR, STATE_FILE
+from cqnas_lerobot.train.checkpoint import BUFFER_FILE, PRETRAINED_DIR, TRAINING_STATE_DIR, load_counters
+from cqnas_lerobot.train.checkpoint_manifest import MANIFEST_FILE, damage
 from cqnas_lerobot.train.cli import train
 from cqnas_lerobot.train.config import CQNASTrainConfig
 from cqnas_lerobot.train.export import push_policy
@@ -143,13 +144,16 @@ def test_kill_9_during_online_phase_then_resume(reach_state_dataset, tmp_path):
         if folder.name.startswith(".") or folder.name == "last":
             continue
         for name in (
-            STATE_FILE,
+            MANIFEST_FILE,
+            f"{TRAINING_STATE_DIR}/run_state.json",
+            f"{TRAINING_STATE_DIR}/optimizer_state.safetensors",
             BUFFER_FILE,
             f"{PRETRAINED_DIR}/model.safetensors",
             f"{PRETRAINED_DIR}/config.json",
         ):
             assert (folder / name).is_file(), (folder, name)
-    before = torch.load(last / STATE_FILE, weights_only=False)["state"]
+        assert damage(folder) is None, folder  # every file as its manifest says
+    before = load_counters(last)
     buffer_before = int(np.load(last / BUFFER_FILE)["episode_lengths"].sum())
     assert before["env_step"] >= 120 and buffer_before > 0
 
@@ -170,7 +174,7 @@ def test_kill_9_during_online_phase_then_resume(reach_state_dataset, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["online_steps"] == before["env_step"] + 40
     assert summary["updates"] == before["update"] + 40  # utd 1: the counter continued, no restart
-    final_state = torch.load(last / STATE_FILE, weights_only=False)["state"]
+    final_state = load_counters(last)
     assert final_state["online_episodes"] >= before["online_episodes"]
     assert int(np.load(last / BUFFER_FILE)["episode_lengths"].sum()) >= buffer_before
     # the evaluation history continued: the offline evaluation from before the kill is still first
