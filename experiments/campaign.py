@@ -3,6 +3,7 @@ ACT) and the CQN baseline on noisy demonstrations? Learning curves on state Meta
 
     .venv/bin/python experiments/campaign.py                        # the full campaign (many CPU-days)
     .venv/bin/python experiments/campaign.py --seeds 2 --online_steps 2000 --tasks push-v3 --noises noisy
+    .venv/bin/python experiments/campaign.py --launcher=submitit --slurm_partition cpu   # one Slurm job per run
 
 Runs every (noise, task, method, seed) cell of experiments/main_comparison.py at this budget, with an
 evaluation every EVAL_FREQ env steps (so each run is a learning curve), and keeps every finished run's small
@@ -25,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 from experiments import common, main_comparison  # noqa: E402
+from experiments.common import cluster  # noqa: E402
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 5
@@ -56,6 +58,7 @@ def parse(argv):
     p.add_argument("--out", type=Path, default=common.ROOT / "outputs/experiments/campaign")
     p.add_argument("--records", type=Path, default=common.ROOT / "results/campaign")
     p.add_argument("--report_only", action="store_true", help="summarise the records, run nothing")
+    cluster.add_args(p)  # --launcher=submitit: one Slurm (or local) job per run
     p.add_argument("--pass", dest="passthrough", nargs=argparse.REMAINDER, default=[],
                    help="the rest goes to main_comparison.py (e.g. --set ..., --act_set ..., --inprocess)")  # fmt: skip
     return p.parse_args(argv)
@@ -63,16 +66,23 @@ def parse(argv):
 
 def main(argv: list[str] | None = None) -> dict:
     args = parse(argv)
+    plans = []
     for noise in args.noises:
         if args.report_only:
             continue
-        main_comparison.main([
+        cell_argv = [
             "--seeds", args.seeds, "--tasks", *args.tasks, "--pixel_tasks", "none", "--noise", noise,
             "--methods", *args.methods, "--offline_steps", str(args.offline_steps),
             "--online_steps", str(args.online_steps), "--eval_freq", str(args.eval_freq),
             "--eval_episodes", str(args.eval_episodes), "--out", str(args.out / noise),
             "--records", str(args.records / noise), *args.passthrough,
-        ])  # fmt: skip
+        ]  # fmt: skip
+        if args.launcher == "local":
+            main_comparison.main(cell_argv)
+        else:
+            plans.append(main_comparison.plan(cell_argv))
+    if plans:  # waits for the jobs: the report below reads their records
+        cluster.launch(args, plans)
     # the summary covers every committed record, not only this launch's noises (a one-cell launch must not
     # drop the other noise's tables from summary.md)
     records = {

@@ -75,7 +75,9 @@ def extra_args(parser):
     common.add_act_args(parser)
 
 
-def main(argv: list[str] | None = None) -> list[dict]:
+def plan(argv: list[str] | None = None) -> tuple:
+    """(the parsed arguments, the runs in launch order: seed-major): what main() executes in this process,
+    and what experiments/campaign.py --launcher=submitit submits as one job per run."""
     args = common.parse_args(
         __doc__, seeds=SEEDS, tasks=TASKS, offline_steps=OFFLINE_STEPS, online_steps=ONLINE_STEPS,
         eval_episodes=EVAL_EPISODES, out="outputs/experiments/main_comparison",
@@ -92,6 +94,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
         for task in tasks
         for m in methods
     ]
+    return args, runs
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    args, runs = plan(argv)
     results = common.execute(args, runs)
     rows = common.summarize(results)
     notes = (

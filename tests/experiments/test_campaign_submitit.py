@@ -1,0 +1,69 @@
+"""experiments/campaign.py --launcher=submitit on submitit's local executor (what Slurm runs, on this machine):
+two tiny runs as two jobs, their records gathered and reported, and a second launch that submits nothing."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))  # the repository's experiments package (not tests/experiments)
+
+from test_experiment_scripts import TASK, TINY_CQNAS  # noqa: E402
+
+from experiments import campaign  # noqa: E402
+from experiments.common import cluster, run_paths  # noqa: E402
+
+
+@pytest.mark.timeout(1800)  # each job process imports the whole stack: 6-19 min on the loaded 2 cores
+def test_campaign_through_submitit_local_executor(tmp_path, monkeypatch, capsys):
+    records = tmp_path / "records"
+    argv = ["--seeds", "1", "--tasks", TASK, "--noises", "noisy", "--methods", "cqn", "cqnas_k1",
+            "--offline_steps", "5", "--online_steps", "10", "--eval_freq", "5", "--eval_episodes", "1",
+            "--records", str(records), "--launcher", "submitit", "--submitit_executor", "local",
+            "--max_parallel", "2", "--slurm_time_min", "10"]  # fmt: skip
+    # --inprocess: the tools run inside each job's process (no second interpreter start-up per run)
+    passthrough = ["--pass", "--dataset_episodes", "3", "--cache", str(tmp_path / "datasets"), *TINY_CQNAS,
+                   "--inprocess"]  # fmt: skip
+    result = campaign.main([*argv, "--out", str(tmp_path / "out1"), *passthrough])
+    kept = sorted(records.glob(f"noisy/runs/state/*/{TASK}/seed0.json"))
+    assert [p.parts[-3] for p in kept] == ["cqn", "cqnas_k1"]
+    for path in kept:
+        record = json.loads(path.read_text())
+        online = [e["env_step"] for e in record["curve"] if e["phase"] == "online"]
+        assert record["env_steps"] == 10 and online == [5, 10]  # a learning curve, as in a local launch
+    logs = sorted((tmp_path / "out1" / "submitit").glob("*/*_log.out"))
+    assert len(logs) == 2  # one job per run, each in its own folder
+    assert any("final success" in log.read_text() for log in logs)
+    assert len(result[f"noisy/{TASK}"]["summary"]) == 2  # the report after the jobs has both runs
+    assert "2 runs to submit, 0 done" in capsys.readouterr().out
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a job was submitted")
+
+    monkeypatch.setattr(cluster.submitit, "AutoExecutor", refuse)
+    # a fresh --out (a fresh clone): the records count as done
+    campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough])
+    assert "0 runs to submit, 2 done, 0 run elsewhere" in capsys.readouterr().out
+    # a run without a record whose lock another launch holds is left to it
+    _, (run,) = campaign.main_comparison.plan(
+        ["--seeds", "1", "--tasks", TASK, "--pixel_tasks", "none", "--methods", "cqn"]
+    )
+    run_paths(records / "noisy", run)[0].unlink()
+    with cluster._lock(run_paths(tmp_path / "out2" / "noisy", run)[1]):  # campaign.py's --out per noise
+        campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough])
+    assert "0 runs to submit, 1 done, 1 run elsewhere" in capsys.readouterr().out
+
+
+def test_launcher_flags_are_campaign_flags():
+    args = campaign.parse(["--launcher", "submitit", "--slurm_partition", "cpu", "--gpus_per_node", "1"])
+    assert (args.launcher, args.slurm_partition, args.gpus_per_node, args.cpus_per_task) == (
+        "submitit",
+        "cpu",
+        1,
+        1,
+    )
+    assert campaign.parse([]).launcher == "local"
+    with pytest.raises(SystemExit):
+        campaign.parse(["--launcher", "ray"])
