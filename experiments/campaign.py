@@ -32,7 +32,7 @@ from experiments.common import cluster  # noqa: E402
 SEEDS = 5
 TASKS = ["push-v3", "pick-place-v3"]  # not drawer-open-v3: every method at the ceiling there (README)
 NOISES = ["noisy", "very_noisy"]
-METHODS = ["cqnas_k4", "cqnas_k16", "cqn", "cqnas_k1", "act", "cqnas_k4_act_prior"]
+METHODS = ["cqnas_k4", "cqnas_k16", "cqn", "cqnas_k1", "act", "cqnas_k4_act_prior", "cqnas_k4_act_prior_pref"]
 OFFLINE_STEPS = 300
 ONLINE_STEPS = 10_000
 EVAL_FREQ = 1000  # env steps between evaluations
@@ -42,6 +42,8 @@ REFERENCES = ["act", "cqn", "cqnas_k1"]  # K=1: the same critic without the acti
 PRIOR = "cqnas_k4_act_prior"  # CQN-AS K=4 choosing between its sequence and the cell's ACT's (IBRL-style)
 COMPARISONS = [(a, b) for a in CQNAS for b in REFERENCES] + [
     (PRIOR, "act"), (PRIOR, "cqnas_k4"), (PRIOR, "cqn"), (PRIOR, "cqnas_k4_act_prior_acting"),
+    (f"{PRIOR}_pref", "act"), (f"{PRIOR}_pref", "cqnas_k4"), (f"{PRIOR}_pref", "cqn"), (f"{PRIOR}_pref", PRIOR),
+    (f"{PRIOR}_pref", f"{PRIOR}_pref_acting"),
 ]  # fmt: skip
 
 
@@ -149,6 +151,55 @@ def _curve_points(record: dict) -> list[tuple[int, float]]:
     ]
 
 
+def best_modes(records: list[dict], task: str) -> dict[str, tuple[str, list[str]]]:
+    """{method: (its best mode, its modes)} over the runs with per-mode evaluations: the mode with the highest
+    mean success over the seeds (chosen per method and cell, not per seed, so it is not tuned per run)."""
+    out = {}
+    for method in dict.fromkeys(r["method"] for r in records if r["task"] == task and r.get("modes")):
+        runs = [r for r in records if r["method"] == method and r["task"] == task and r.get("modes")]
+        modes = list(runs[0]["modes"])
+        means = {m: np.mean([r["modes"][m]["success"] for r in runs if m in r["modes"]]) for m in modes}
+        out[method] = (max(modes, key=lambda m: means[m]), modes)
+    return out
+
+
+def _mode_scores(records: list[dict], method: str, task: str, mode: str) -> np.ndarray:
+    runs = [r for r in records if r["method"] == method and r["task"] == task and r.get("modes")]
+    return np.array([r["modes"][mode]["success"] for r in runs])
+
+
+def modes_tables(records: list[dict], task: str) -> list[str]:
+    """Markdown: each method's final policy in each of its execution modes (mean over seeds), and the headline
+    comparisons in the default modes and with each method at its best mode (the runs with modes only)."""
+    from cqnas_lerobot.stats import iqm_difference_ci
+    from experiments.common.modes import default_mode
+
+    best = best_modes(records, task)
+    if not best:
+        return []
+    lines = [
+        "| method | runs | success per execution mode (mean over seeds) | best mode |",
+        "| --- | --- | --- | --- |",
+    ]
+    for method, (mode, modes) in best.items():
+        per = ", ".join(f"{m} {_mode_scores(records, method, task, m).mean():.2f}" for m in modes)
+        lines.append(
+            f"| {_label(records, method)} | {len(_mode_scores(records, method, task, mode))} | {per} | {mode} |"
+        )
+    lines += ["", "| method | vs | runs | IQM difference, default modes [95% CI] | each at its best mode [95% CI] |",
+              "| --- | --- | --- | --- | --- |"]  # fmt: skip
+    kinds = {r["method"]: "act" if r["method"] == "act" else "cqnas" for r in records}
+    for a, b in COMPARISONS:
+        if a not in best or b not in best:
+            continue
+        d0 = iqm_difference_ci(*(_mode_scores(records, m, task, default_mode(kinds[m])) for m in (a, b)))
+        d1 = iqm_difference_ci(*(_mode_scores(records, m, task, best[m][0]) for m in (a, b)))
+        n = (len(_mode_scores(records, a, task, best[a][0])), len(_mode_scores(records, b, task, best[b][0])))
+        lines.append(f"| {_label(records, a)} | {_label(records, b)} | {n[0]} + {n[1]} | {d0[0]:+.2f} [{d0[1]:+.2f}, "
+                     f"{d0[2]:+.2f}] | {d1[0]:+.2f} [{d1[1]:+.2f}, {d1[2]:+.2f}] ({best[a][0]} vs {best[b][0]}) |")  # fmt: skip
+    return lines
+
+
 def bc_prior_table(records: list[dict]) -> list[str]:
     """Markdown, per BC-prior run: its ACT alone, the hybrid after the offline phase (it can always take ACT's
     sequence) and at the end, and how often BC's sequence was taken (acting, TD target, final evaluation)."""
@@ -207,7 +258,7 @@ def report(records_by_noise: dict[str, list[dict]], records_dir: Path) -> dict:
                 d, p = c["iqm_diff"], c["p_improve"]
                 lines.append(f"| {_label(mine, c['a'])} | {_label(mine, c['b'])} | {c['n'][0]} + {c['n'][1]} | {d[0]:+.2f} [{d[1]:+.2f}, "
                              f"{d[2]:+.2f}] | {p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}] |")  # fmt: skip
-            lines += ["", *bc_prior_table(mine), "", *start_state_table(mine)]
+            lines += ["", *bc_prior_table(mine), "", *modes_tables(mine, task), "", *start_state_table(mine)]
             labelled = {_label(mine, m): c for m, c in curves(mine, task).items()}
             plot_curves(labelled, records_dir / f"curves_{noise}_{task}.png", f"{task}, {noise}")
             lines += ["", f"![curves](curves_{noise}_{task}.png)", ""]

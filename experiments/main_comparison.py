@@ -52,6 +52,18 @@ METHODS = [
         kind="act_prior",
         overrides={"policy.action_sequence": 4, "policy.bc_in_target": False},
     ),
+    Method(  # ACT's sequence kept unless the critic's own is better by more than the demo margin (bc_margin)
+        "cqnas_k4_act_prior_pref",
+        "CQN-AS K=4 + ACT prior, preference 0.01 (the demo margin)",
+        kind="act_prior",
+        overrides={"policy.action_sequence": 4, "policy.bc_preference": 0.01},
+    ),
+    Method(
+        "cqnas_k4_act_prior_pref_acting",
+        "CQN-AS K=4 + ACT prior, preference 0.01, acting only (no bootstrap proposal)",
+        kind="act_prior",
+        overrides={"policy.action_sequence": 4, "policy.bc_preference": 0.01, "policy.bc_in_target": False},
+    ),
 ]
 # LeRobot's ACT, CPU-sized (defaults: dim 512, ff 3200, 4+4 layers, 40M parameters: ~6 s/update here),
 # no pretrained backbone (no network), chunk 16 with ACT's temporal ensembling (0.01), as CQN-AS K=16.
