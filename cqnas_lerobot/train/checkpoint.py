@@ -81,11 +81,12 @@ def save_checkpoint(
     write_training_state(tmp / TRAINING_STATE_DIR, optimizer, state, np_rng.bit_generator.state)
     np.savez(tmp / BUFFER_FILE, **buffer_arrays)
     manifest.write_manifest(tmp)  # last: the folder is a checkpoint only once every file is in it
+    replaced = root / f".deleting-{tag}"
     if final.exists():  # the same counters saved again: out of the way first, deleted once replaced
-        replaced = root / f".deleting-{tag}"
         shutil.rmtree(replaced, ignore_errors=True)
         os.replace(final, replaced)
     os.replace(tmp, final)
+    shutil.rmtree(replaced, ignore_errors=True)
     point_last_at(root, tag)
     if keep:
         prune_checkpoints(root, keep)

@@ -8,6 +8,7 @@ RNG state holds: a pickle that holds anything else (code to run) is refused, not
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import pickle
@@ -57,6 +58,11 @@ def read_legacy(folder) -> dict:
     return state
 
 
+def _as_json(value):
+    """The old counters and evaluation rows as JSON gives them back (a numpy number as a Python one)."""
+    return json.loads(json.dumps(value, default=lambda x: x.item() if hasattr(x, "item") else str(x)))
+
+
 def _set_global_rngs(rng: dict) -> None:
     torch.set_rng_state(rng["torch"])
     np.random.set_state(rng["numpy_global"])
@@ -84,7 +90,7 @@ def convert(folder, optimizer) -> None:
     try:
         _set_global_rngs(old["rng"])  # LeRobot's writer stores the process's RNGs: make them the old ones
         ckpt.write_training_state(
-            tmp, optimizer, old["state"], old["rng"]["np_rng"], optim_state=old["optimizer"]
+            tmp, optimizer, _as_json(old["state"]), old["rng"]["np_rng"], optim_state=old["optimizer"]
         )
     finally:
         set_rng_state(current)

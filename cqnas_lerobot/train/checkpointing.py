@@ -62,7 +62,9 @@ class Checkpointing:
         fits the budgets, or that a fresh start was asked for). Nothing in the run folder is written before
         the restore has succeeded; `set_aside` and `report_resume` then tidy the folder and the logs."""
         chosen, skipped = ckpt.newest_usable(self.run_dir)
-        if chosen is not None and ckpt.is_legacy(chosen):
+        old_format = chosen is not None and ckpt.is_legacy(chosen)
+        self.accelerator.wait_for_everyone()  # every process has chosen before the main one converts
+        if old_format:
             if not self.cfg.trust_checkpoint:
                 raise UserError(legacy.refusal(chosen))
             if self.is_main:
