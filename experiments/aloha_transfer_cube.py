@@ -53,8 +53,7 @@ def extra_args(parser):
 
 def train(args, run: Run, run_dir: Path) -> dict:
     if run.method.name == "cqnas_offline_only":  # the updates the online run makes, all on the demos
-        utd = float(args.set_dict.get("utd_ratio", 1.0))  # the preset's: 1 update per env step
-        updates = args.offline_steps + round(args.online_steps * utd)
+        updates = common.cqnas_updates(args, run)
         return common.train_cqnas(args, run, run_dir, extra={"offline_steps": updates, "online_steps": 0})
     if run.method.name == "lerobot_eval_aloha":
         return eval_export_in_lerobot_aloha(args, run, run_dir)

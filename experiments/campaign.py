@@ -30,7 +30,8 @@ from experiments.common import cluster  # noqa: E402
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 5
-TASKS = ["push-v3", "pick-place-v3"]  # not drawer-open-v3: every method at the ceiling there (README)
+# Not drawer-open-v3: every method is at the ceiling there (results/README.md).
+TASKS = ["push-v3", "pick-place-v3"]
 NOISES = ["noisy", "very_noisy"]
 METHODS = ["cqnas_k4", "cqnas_k16", "cqn", "cqnas_k1", "act", "cqnas_k4_act_prior", "cqnas_k4_act_prior_pref"]
 OFFLINE_STEPS = 300

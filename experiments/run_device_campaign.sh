@@ -11,7 +11,7 @@
 #   SMOKE=1 experiments/run_device_campaign.sh                           # here, on the CPU: tiny budget
 #
 # Datasets are generated first, one process per (task, noise) (or carried: outputs/experiments/datasets).
-# The budget and presets are the campaign's, with the paper's state recipe (the pilot's, README).
+# The budget and presets are the campaign's, with the paper's state recipe (the pilot's: results/campaign/README.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl HF_HUB_OFFLINE=1 OMP_NUM_THREADS=1 TOKENIZERS_PARALLELISM=false

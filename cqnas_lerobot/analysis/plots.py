@@ -1,7 +1,7 @@
 """The notebook's figures; every plot_* function returns a matplotlib Figure (save it with `save_figure`).
 
 The draw_* helpers draw one panel on a given Axes; `plot_overview` puts four of them on one figure (the
-README's notebooks/figures/demo_analysis.png).
+notebook's notebooks/figures/demo_analysis.png).
 """
 
 from __future__ import annotations

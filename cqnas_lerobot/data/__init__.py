@@ -1,25 +1,6 @@
-"""Data layer: noisy-demo generation, LeRobot dataset loading/validation, and batch_layout samplers."""
+"""The loading side: LeRobot dataset loading and validation (loader.py), its config (dataset_config.py), the
+success / reward labels (labels.py), the samplers of batch_layout rows (sampler.py) and video frames.
 
-from cqnas_lerobot.data.dataset_config import DatasetConfig
-from cqnas_lerobot.data.loader import (
-    DatasetValidationError,
-    OfflineData,
-    build_buffer,
-    estimate_cache_bytes,
-    load_dataset,
-    policy_stats,
-)
-from cqnas_lerobot.data.sampler import DemoSampler, EpisodeBuffer, discounted_return
-
-__all__ = [
-    "DatasetConfig",
-    "DatasetValidationError",
-    "DemoSampler",
-    "EpisodeBuffer",
-    "OfflineData",
-    "build_buffer",
-    "discounted_return",
-    "estimate_cache_bytes",
-    "load_dataset",
-    "policy_stats",
-]
+Nothing is imported here: the policy imports labels.py alone, so LeRobot loading the plugin does not pull in
+the loader, the sampler or video decoding. Import the submodules (`from cqnas_lerobot.data.loader import
+load_dataset`)."""

@@ -195,3 +195,14 @@ class CQNASTrainConfig:
     @classmethod
     def __get_path_fields__(cls) -> list[str]:
         return ["policy"]
+
+
+def owed_updates(env_step: int, utd_ratio: float) -> int:
+    """Online updates due after `env_step` env steps at `utd_ratio` (1e-9: 0.1 x 30 is 3, not 2.999...)."""
+    return int(env_step * utd_ratio + 1e-9)
+
+
+def planned_updates(offline_steps: int, online_steps: int, utd_ratio: float) -> int:
+    """The gradient updates a run of this budget makes: every offline step, then `utd_ratio` per env step
+    (the online loop's count; experiments/ size other methods' budgets by it)."""
+    return offline_steps + owed_updates(online_steps, utd_ratio)

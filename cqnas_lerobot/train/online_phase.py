@@ -12,6 +12,7 @@ import numpy as np
 from tqdm import tqdm
 
 from cqnas_lerobot.batch_layout import OBS_STATE
+from cqnas_lerobot.train.config import owed_updates
 from cqnas_lerobot.train.rollout import EpisodeRecord, rollout_step
 from cqnas_lerobot.train.stopping import checkpoint_on_error
 
@@ -106,8 +107,3 @@ class OnlinePhase:
         )
         s["online_episodes"] += 1
         s["online_successes"] += int(success)
-
-
-def owed_updates(env_step: int, utd_ratio: float) -> int:
-    """Online updates due after `env_step` env steps at `utd_ratio` (1e-9: 0.1 x 30 is 3, not 2.999...)."""
-    return int(env_step * utd_ratio + 1e-9)

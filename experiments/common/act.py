@@ -137,17 +137,16 @@ def train_act(args, run: Run, run_dir: Path) -> dict:
 
 
 def cqnas_updates(args, run: Run) -> int:
-    """The updates a cqnas-train run of this budget makes: every offline step, utd_ratio per env step."""
+    """The updates a cqnas-train run of this budget makes (train/config.py's count, at the run's utd_ratio)."""
     from dataclasses import fields
 
-    from cqnas_lerobot.train.config import CQNASTrainConfig
-    from cqnas_lerobot.train.online_phase import owed_updates
+    from cqnas_lerobot.train.config import CQNASTrainConfig, planned_updates
 
     try:
         utd = float(train_option(args, run, "utd_ratio"))
     except KeyError:  # not in the config file: cqnas-train's default
         utd = next(f.default for f in fields(CQNASTrainConfig) if f.name == "utd_ratio")
-    return max(1, args.offline_steps + owed_updates(args.online_steps, utd))  # the online loop's count
+    return max(1, planned_updates(args.offline_steps, args.online_steps, utd))
 
 
 def train_option(args, run: Run, key: str):

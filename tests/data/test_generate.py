@@ -11,8 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cqnas_lerobot.data import DatasetConfig, load_dataset
+from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.data.generate import main
+from cqnas_lerobot.data.loader import load_dataset
 
 REPO = Path(__file__).resolve().parents[2]
 LOAD_SNIPPET = (

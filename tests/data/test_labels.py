@@ -13,7 +13,8 @@ from lerobot.policies.factory import make_pre_post_processors
 from lerobot.utils.feature_utils import dataset_to_policy_features
 
 from cqnas_lerobot import batch_layout as bl
-from cqnas_lerobot.data import DatasetConfig, load_dataset
+from cqnas_lerobot.data.dataset_config import DatasetConfig
+from cqnas_lerobot.data.loader import load_dataset
 from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy
 
 RULES = [

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from dataset_factory import write_dataset
 
-from cqnas_lerobot.data import DatasetConfig, DatasetValidationError, load_dataset, policy_stats
+from cqnas_lerobot.data.dataset_config import DatasetConfig
+from cqnas_lerobot.data.loader import DatasetValidationError, load_dataset, policy_stats
 
 
 def test_own_dataset_loads_from_yaml_without_code_change(wrist_video_dataset, tmp_path):

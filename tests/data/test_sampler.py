@@ -6,7 +6,9 @@ import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from cqnas_lerobot.batch_layout import action_delta_indices, observation_delta_indices, reward_delta_indices
-from cqnas_lerobot.data import DatasetConfig, EpisodeBuffer, discounted_return, load_dataset
+from cqnas_lerobot.data.dataset_config import DatasetConfig
+from cqnas_lerobot.data.loader import load_dataset
+from cqnas_lerobot.data.sampler import EpisodeBuffer, discounted_return
 
 CAM = "observation.images.wrist"
 

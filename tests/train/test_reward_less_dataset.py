@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from cqnas_lerobot.data import DatasetConfig, DatasetValidationError
+from cqnas_lerobot.data.dataset_config import DatasetConfig
+from cqnas_lerobot.data.loader import DatasetValidationError
 from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy
 from cqnas_lerobot.train.cli import train
 from cqnas_lerobot.train.config import CQNASTrainConfig

@@ -12,7 +12,8 @@ import pyarrow.parquet as pq
 import pytest
 from lerobot.configs import FeatureType, PolicyFeature
 
-from cqnas_lerobot.data import DatasetConfig, DatasetValidationError, load_dataset
+from cqnas_lerobot.data.dataset_config import DatasetConfig
+from cqnas_lerobot.data.loader import DatasetValidationError, load_dataset
 from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy
 from cqnas_lerobot.train import cli, cli_args
 
