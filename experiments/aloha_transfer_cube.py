@@ -20,13 +20,10 @@ from __future__ import annotations
 
 import json
 import shlex
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from experiments import common, main_comparison  # noqa: E402
-from experiments.common import Method, Run  # noqa: E402
+from experiments import common, main_comparison
+from experiments.common import Method, Run
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 1

@@ -7,13 +7,8 @@ s_{t+K}, as Q-chunking), all with CQN-AS at the same K on the noisy state suite.
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from experiments import common  # noqa: E402
-from experiments.common import Method, Run  # noqa: E402
+from experiments import common
+from experiments.common import Method, Run
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 5
@@ -58,13 +53,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
         for task in args.tasks
         for m in common.select_methods(methods(args.cqnas_k), args.methods)
     ]
-    results = common.execute(args, runs)
-    rows = common.summarize(results)
-    common.write_report(args, "backups", "backups.py", f"Backups of CQN-AS ({setting}, {args.noise} demos)",
-                        results, rows)  # fmt: skip
-    common.plot_bars(rows, args.out / "backups.png", f"CQN-AS {setting}, {args.noise} demos")
-    print((args.out / "summary.md").read_text())
-    return rows
+    return common.execute_and_report(
+        args, runs, "backups", f"Backups of CQN-AS ({setting}, {args.noise} demos)",
+        f"CQN-AS {setting}, {args.noise} demos",
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -18,15 +18,12 @@ plots.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from experiments import common, main_comparison  # noqa: E402
-from experiments.common import cluster  # noqa: E402
+from experiments import common, main_comparison
+from experiments.common import cluster
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 5

@@ -20,15 +20,12 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from experiments.common.spec import EVAL_SEED  # noqa: E402
-from experiments.demo_fit import ACT_POLICY, _dataset, act_training_data  # noqa: E402
+from experiments.common.spec import EVAL_SEED
+from experiments.demo_fit import ACT_POLICY, _dataset, act_training_data
 
 
 def expert_gaps(actions: np.ndarray, expert: np.ndarray) -> dict[str, float]:

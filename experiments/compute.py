@@ -12,14 +12,14 @@
 
 from __future__ import annotations
 
+import functools
+import importlib.util
 import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from experiments import common, main_comparison  # noqa: E402
-from experiments.common import Run  # noqa: E402
+from experiments import common, main_comparison
+from experiments.common import Run
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 1
@@ -126,8 +126,8 @@ def benchmark(args, m, obs: str) -> dict:
     torch.set_num_threads(1)
     if m.kind == "act":
         return {"obs": obs, "method": m.name, "label": m.label, **time_act(args, m, obs)}
-    sys.path.insert(0, str(common.ROOT / "bench"))
-    from update_speed import make_config, time_updates
+    bench = _bench_script("update_speed")
+    make_config, time_updates = bench.make_config, bench.time_updates
 
     policy, batch = policy_options(args, m, obs)
     pixels = obs == "pixels"
@@ -139,6 +139,16 @@ def benchmark(args, m, obs: str) -> dict:
     params = sum(p.numel() for p in CQNASPolicy(cfg).get_optim_params())
     return {"obs": obs, "method": m.name, "label": m.label, "batch": 2 * batch, "s_per_update": seconds,
             "gflop_per_update": gflop, "params": params, "config": policy}  # fmt: skip
+
+
+@functools.cache
+def _bench_script(name: str):
+    """bench/<name>.py as a module: bench/ is a folder of scripts, not an installed package."""
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", common.ROOT / "bench" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def time_act(args, m, obs: str) -> dict:

@@ -18,11 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 
 ACT_POLICY = Path("train/checkpoints/last/pretrained_model")  # in a campaign ACT run folder
 SEQUENCE_STEPS = 4  # action gaps reported at k = 0..3 (the campaign's K; ACT's chunk is longer)

@@ -18,14 +18,11 @@ from __future__ import annotations
 import json
 import shlex
 import shutil
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from experiments import common  # noqa: E402
-from experiments.common import Method, Run  # noqa: E402
-from experiments.common.modes import CQNAS_MODES  # noqa: E402
+from experiments import common
+from experiments.common import Method, Run
+from experiments.common.modes import CQNAS_MODES
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 5

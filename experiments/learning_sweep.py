@@ -14,13 +14,8 @@ first and last logged update, so the table shows how far the critic moved beside
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from experiments import common  # noqa: E402
-from experiments.common import Method, Run  # noqa: E402
+from experiments import common
+from experiments.common import Method, Run
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 2
@@ -89,13 +84,20 @@ def main(argv: list[str] | None = None) -> list[dict]:
         for task in args.tasks
         for m in common.select_methods(METHODS, args.methods)
     ]
-    results = common.execute(args, runs)
-    rows = common.summarize(results)
+    return common.execute_and_report(
+        args, runs, "learning_sweep", f"Learning per update ({args.noise} demos)",
+        f"CQN-AS K=4, {args.noise} demos", notes=critic_notes,
+    )  # fmt: skip
+
+
+def critic_notes(results: list[dict], rows: list[dict]) -> str:
+    """How far the critic moved: each row gets the mean TD loss and Q(s, a) of its runs at their first and
+    last logged update (also in results.json), and the notes show them as a table."""
     moved = [
         "| method | TD loss, first logged update | TD loss, last | mean Q(s, a), last |",
         "| --- | --- | --- | --- |",
     ]
-    for row in rows:  # how far the critic moved: TD loss / mean Q at the first and last logged update
+    for row in rows:
         mine = [r for r in results if r["method"] == row["method"] and r.get("td_loss_first") is not None]
         for key in ("td_loss_first", "td_loss_last", "q_mean_last"):
             row[key] = sum(r[key] for r in mine) / len(mine) if mine else None
@@ -104,15 +106,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
             + " | ".join(common.fmt(row[k], 3) for k in ("td_loss_first", "td_loss_last", "q_mean_last"))
             + " |"
         )
-    notes = (
+    return (
         "How far the critic moved (means over the runs; the TD loss is the C51 cross-entropy, or "
         "0.5 x squared error for the MSE recipe, so compare within a kind):\n\n" + "\n".join(moved)
     )
-    common.write_report(args, "learning_sweep", "learning_sweep.py", f"Learning per update ({args.noise} demos)",
-                        results, rows, notes)  # fmt: skip
-    common.plot_bars(rows, args.out / "learning_sweep.png", f"CQN-AS K=4, {args.noise} demos")
-    print((args.out / "summary.md").read_text())
-    return rows
 
 
 if __name__ == "__main__":

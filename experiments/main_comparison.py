@@ -16,13 +16,8 @@ observation.environment_state, so the state is given as both).
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from experiments import common  # noqa: E402
-from experiments.common import Method, Run  # noqa: E402
+from experiments import common
+from experiments.common import Method, Run
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 5
@@ -111,8 +106,6 @@ def plan(argv: list[str] | None = None) -> tuple:
 
 def main(argv: list[str] | None = None) -> list[dict]:
     args, runs = plan(argv)
-    results = common.execute(args, runs)
-    rows = common.summarize(results)
     notes = (
         f"Datasets: `{args.noise}` noise. ACT: `lerobot-train --policy.type=act` with {ACT}, trained on the "
         "successful episodes for offline_steps + online_steps updates at batch 2 x batch_size, evaluated by "
@@ -120,11 +113,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
         "project's env with the state also given as observation.environment_state, which LeRobot's ACT "
         "needs without images). ACT is offline-only: its offline and final success are the same evaluation."
     )
-    common.write_report(args, "main_comparison", "main_comparison.py", "Main comparison (noisy Meta-World)",
-                        results, rows, notes)  # fmt: skip
-    common.plot_bars(rows, args.out / "main_comparison.png", f"{args.noise} demos, tasks: {args.tasks}")
-    print((args.out / "summary.md").read_text())
-    return rows
+    return common.execute_and_report(
+        args, runs, "main_comparison", "Main comparison (noisy Meta-World)",
+        f"{args.noise} demos, tasks: {args.tasks}", notes,
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

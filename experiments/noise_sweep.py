@@ -10,13 +10,8 @@ push-v3 15% of 20 episodes, so keep --dataset_episodes >= 20 there: a dataset ne
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from experiments import common  # noqa: E402
-from experiments.common import Method, Run  # noqa: E402
+from experiments import common
+from experiments.common import Method, Run
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 5

@@ -18,14 +18,9 @@ only (no env steps but the evaluations), 20 held-out episodes every --eval_freq 
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from experiments import common, main_comparison  # noqa: E402
-from experiments.common import Method, Run  # noqa: E402
-from experiments.learning_sweep import RECIPE  # noqa: E402
+from experiments import common, main_comparison
+from experiments.common import Method, Run
+from experiments.learning_sweep import RECIPE
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 2
@@ -82,15 +77,14 @@ def main(argv: list[str] | None = None) -> list[dict]:
         for task in args.tasks
         for m in common.select_methods(METHODS, args.methods)
     ]
-    results = common.execute(args, runs)
-    rows = common.summarize(results)
-    table = curve_table(results)
-    notes = f"Success at each offline evaluation ({args.eval_episodes} held-out episodes):\n\n{table}"
-    common.write_report(args, "offline_phase", "offline_phase.py", f"The offline phase alone ({args.noise} demos)",
-                        results, rows, notes)  # fmt: skip
-    common.plot_bars(rows, args.out / "offline_phase.png", f"offline only, {args.noise} demos")
-    print((args.out / "summary.md").read_text())
-    return rows
+    return common.execute_and_report(
+        args, runs, "offline_phase", f"The offline phase alone ({args.noise} demos)",
+        f"offline only, {args.noise} demos",
+        notes=lambda results, rows: (
+            f"Success at each offline evaluation ({args.eval_episodes} held-out episodes):\n\n"
+            f"{curve_table(results)}"
+        ),
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

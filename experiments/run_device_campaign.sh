@@ -15,6 +15,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl HF_HUB_OFFLINE=1 OMP_NUM_THREADS=1 TOKENIZERS_PARALLELISM=false
+# This tree's experiments/ and cqnas_lerobot/: on the device the tree is a copy, where the carried venv's
+# editable install points at another path (or there is none).
+export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 PY=${PY:-.venv/bin/python}
 JOBS=${JOBS:-16}
 DEADLINE_S=${DEADLINE_S:-420}
@@ -47,7 +50,6 @@ for task in $TASKS; do for noise in $NOISES; do
   "$PY" - "$task" "$noise" "$DATASET_EPISODES" > "$OUT_DIR/datasets_${task}_${noise}.log" 2>&1 <<'EOF' &
 import sys
 from types import SimpleNamespace
-sys.path.insert(0, ".")
 from experiments import common
 task, noise, episodes = sys.argv[1], sys.argv[2], int(sys.argv[3])
 args = SimpleNamespace(cache=common.DEFAULT_CACHE, dataset_episodes=episodes, inprocess=False)

@@ -1,6 +1,7 @@
 """Shared machinery of the experiment scripts, one module per concern: spec (observations, methods, runs),
 cli, launch (the console tools), datasets, cqnas and act (one run of each kind), runs (bookkeeping), evaluation,
-stats, report. The names scripts use are re-exported here (`common.execute`, `common.summarize`, ...).
+stats, report, pipeline (a script's usual end: execute, summarize, report). The names scripts use are
+re-exported here (`common.execute`, `common.summarize`, `common.execute_and_report`, ...).
 
 Every script is one command, e.g. `python experiments/main_comparison.py --seeds 5 --out <dir>`, and
 takes the same budget arguments (`--seeds --tasks --offline_steps --online_steps --eval_episodes --out`
@@ -44,6 +45,7 @@ from experiments.common.cqnas import cqnas_args, read_cqnas_run, train_cqnas  # 
 from experiments.common.datasets import Dataset, act_dataset, dataset, dataset_brief, dataset_ref  # noqa: E402
 from experiments.common.evaluation import evaluate_exported  # noqa: E402
 from experiments.common.files import write_json, write_text  # noqa: E402
+from experiments.common.pipeline import execute_and_report  # noqa: E402
 from experiments.common.report import figure, fmt, markdown_table, plot_bars, write_report  # noqa: E402
 from experiments.common.runs import execute, run_paths, run_records  # noqa: E402
 from experiments.common.spec import (  # noqa: E402
@@ -63,8 +65,8 @@ from experiments.common.stats import iqm_ci, iqm_gap_ci, score_matrix, summarize
 __all__ = [
     "CPU_PIXELS", "CPU_STATE", "DEFAULT_CACHE", "DEFAULT_TASKS", "EVAL_SEED", "OBSERVATIONS", "ROOT", "Dataset",
     "Method", "Observation", "Run", "act_dataset", "add_act_args", "cqnas_args", "dataset", "dataset_brief",
-    "dataset_ref", "evaluate_exported", "execute", "figure", "flags", "fmt", "iqm_ci", "iqm_gap_ci", "launch",
-    "markdown_table", "parse_args", "parse_overrides", "parse_seeds", "plot_bars", "read_cqnas_run",
-    "run_paths", "run_records", "score_matrix", "script_command", "select_methods", "summarize", "train_act",
-    "train_cqnas", "write_json", "write_report", "write_text",
+    "dataset_ref", "evaluate_exported", "execute", "execute_and_report", "figure", "flags", "fmt", "iqm_ci",
+    "iqm_gap_ci", "launch", "markdown_table", "parse_args", "parse_overrides", "parse_seeds", "plot_bars",
+    "read_cqnas_run", "run_paths", "run_records", "score_matrix", "script_command", "select_methods",
+    "summarize", "train_act", "train_cqnas", "write_json", "write_report", "write_text",
 ]  # fmt: skip

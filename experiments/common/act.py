@@ -49,7 +49,8 @@ def act_train_args(args, run: Run, data: Dataset, out_dir: Path, act: dict, step
 
 
 def _plugin_env() -> dict:
-    """PYTHONPATH with the project root, so lerobot-train / lerobot-eval can import the experiments' plugins."""
+    """PYTHONPATH with the project root: lerobot-train / lerobot-eval import this checkout's plugins, also
+    where the venv installed another checkout (a worktree) or none (a copied tree)."""
     return {"PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
 
 

@@ -164,9 +164,9 @@ def _executor(opts) -> tuple[submitit.AutoExecutor, str]:
     cluster = "slurm" if opts.submitit_executor == "auto" and shutil.which("sbatch") else "local"
     folder = Path(opts.submitit_folder or Path(opts.out) / "submitit")
     executor = submitit.AutoExecutor(folder=folder / "%j", cluster=cluster)
-    # A Slurm job unpickles RunJob from this checkout (experiments/ is not installed) and reads relative paths
-    # (--out, --records, --cache) as this launch does; a local one inherits both (_submit), since a setup
-    # shell there would take the cancel signal in place of the job.
+    # A Slurm job unpickles RunJob from this checkout (PYTHONPATH, whichever checkout the venv installed) and
+    # reads relative paths (--out, --records, --cache) as this launch does; a local one inherits both
+    # (_submit), since a setup shell there would take the cancel signal in place of the job.
     setup = [f"cd {shlex.quote(os.getcwd())}", f"export PYTHONPATH={shlex.quote(_pythonpath())}"]
     # None, not 0, without GPUs: clusters without GPUs refuse --gpus-per-node=0
     executor.update_parameters(

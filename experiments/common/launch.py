@@ -27,12 +27,15 @@ def stop_on_sigterm() -> None:
 
 
 def run_tool(tool: str, args: list[str], log_path: Path, inprocess: bool, env: dict | None = None) -> float:
-    """Run a console script (subprocess, output to log_path) or its main() in this process; wall seconds."""
+    """Run a console script (subprocess, output to log_path) or its main() in this process; wall seconds.
+
+    env is for the subprocess (act.py's PYTHONPATH: this checkout's plugins); this process needs none of it,
+    having imported the experiments package already."""
     log_path = Path(log_path)
     log_path.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     if inprocess:
-        _run_inprocess(tool, args, env or {})
+        _run_inprocess(tool, args)
         return time.perf_counter() - t0
     exe = Path(sys.executable).parent / tool
     cmd = [str(exe) if exe.exists() else tool, *args]
@@ -73,11 +76,9 @@ def counted_wall(walls: Path) -> float | None:
     return sum(map(float, walls.read_text().split())) if walls.exists() else None
 
 
-def _run_inprocess(tool: str, args: list[str], env: dict) -> None:
+def _run_inprocess(tool: str, args: list[str]) -> None:
     import importlib
 
-    if "PYTHONPATH" in env and str(ROOT) not in sys.path:
-        sys.path.insert(0, str(ROOT))
     module = importlib.import_module(ENTRY_POINTS[tool])
     saved_argv, saved_cwd = sys.argv, os.getcwd()
     sys.argv = [tool, *args]
