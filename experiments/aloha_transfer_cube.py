@@ -24,6 +24,7 @@ from pathlib import Path
 
 from experiments import common, main_comparison
 from experiments.common import Method, Run
+from experiments.common.act import cqnas_updates
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 1
@@ -50,7 +51,7 @@ def extra_args(parser):
 
 def train(args, run: Run, run_dir: Path) -> dict:
     if run.method.name == "cqnas_offline_only":  # the updates the online run makes, all on the demos
-        updates = common.cqnas_updates(args, run)
+        updates = cqnas_updates(args, run)
         return common.train_cqnas(args, run, run_dir, extra={"offline_steps": updates, "online_steps": 0})
     if run.method.name == "lerobot_eval_aloha":
         return eval_export_in_lerobot_aloha(args, run, run_dir)

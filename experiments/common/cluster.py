@@ -163,7 +163,10 @@ def _finished(job, args, run: Run) -> bool:
 def _executor(opts) -> tuple[submitit.AutoExecutor, str]:
     cluster = "slurm" if opts.submitit_executor == "auto" and shutil.which("sbatch") else "local"
     folder = Path(opts.submitit_folder or Path(opts.out) / "submitit")
-    executor = submitit.AutoExecutor(folder=folder / "%j", cluster=cluster)
+    # Slurm: a folder per job (%j). Local: the one folder, made before any job starts: submitit's local controller
+    # opens its log in the %j folder that the submitting process makes only after starting it, and on a loaded
+    # machine it loses that race (FileNotFoundError: <pid>_0_log.out, the job never runs).
+    executor = submitit.AutoExecutor(folder=folder / "%j" if cluster == "slurm" else folder, cluster=cluster)
     # A Slurm job unpickles RunJob from this checkout (PYTHONPATH, whichever checkout the venv installed) and
     # reads relative paths (--out, --records, --cache) as this launch does; a local one inherits both
     # (_submit), since a setup shell there would take the cancel signal in place of the job.
