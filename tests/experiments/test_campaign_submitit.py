@@ -33,8 +33,8 @@ def test_campaign_through_submitit_local_executor(tmp_path, monkeypatch, capsys)
         record = json.loads(path.read_text())
         online = [e["env_step"] for e in record["curve"] if e["phase"] == "online"]
         assert record["env_steps"] == 10 and online == [5, 10]  # a learning curve, as in a local launch
-    logs = sorted((tmp_path / "out1" / "submitit").glob("*/*_log.out"))
-    assert len(logs) == 2  # one job per run, each in its own folder
+    logs = sorted((tmp_path / "out1" / "submitit").glob("*_log.out"))
+    assert len(logs) == 2  # one job per run, each with its own log (the local executor: one shared folder)
     assert any("final success" in log.read_text() for log in logs)
     assert len(result[f"noisy/{TASK}"]["summary"]) == 2  # the report after the jobs has both runs
     assert "2 runs to submit, 0 done" in capsys.readouterr().out
