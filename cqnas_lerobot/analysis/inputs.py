@@ -43,7 +43,8 @@ def make_datasets(
     written without cameras (much faster: no rendering, no video encoding)."""
     import draccus
 
-    from cqnas_lerobot.data.generate import GenerateConfig, generate
+    from cqnas_lerobot.datagen.cli import generate
+    from cqnas_lerobot.datagen.config import GenerateConfig
 
     roots: dict[str, Path] = {}
     for preset in presets:

@@ -2,7 +2,7 @@
 
 All three read the motion dims (the leading `motion_dims`, xyz for Meta-World) of one episode:
 
-- `action_jerk` (cqnas_lerobot.data.noise): mean_t || a_{t+1} - 2 a_t + a_{t-1} ||;
+- `action_jerk` (cqnas_lerobot.datagen.noise): mean_t || a_{t+1} - 2 a_t + a_{t-1} ||;
 - `high_frequency_energy`: the share of the (mean-removed) power spectrum above `cutoff` x Nyquist;
 - `noise_std`: a robust estimate of the std of white noise on top of a smooth trace. For a = s + e with
   e ~ N(0, sigma^2) i.i.d. and s smooth, the second difference is d = Δ²s + (e_{t+1} - 2 e_t + e_{t-1}),
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cqnas_lerobot.data.noise import action_jerk
+from cqnas_lerobot.datagen.noise import action_jerk
 
 __all__ = ["action_jerk", "high_frequency_energy", "noise_std", "power_spectrum", "second_difference"]
 

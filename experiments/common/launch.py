@@ -13,7 +13,7 @@ from pathlib import Path
 from experiments.common.spec import ROOT
 
 ENTRY_POINTS = {  # console script -> module with main()
-    "cqnas-datagen": "cqnas_lerobot.data.generate",
+    "cqnas-datagen": "cqnas_lerobot.datagen.cli",
     "cqnas-train": "cqnas_lerobot.train.cli",
     "lerobot-train": "lerobot.scripts.lerobot_train",
     "lerobot-eval": "lerobot.scripts.lerobot_eval",

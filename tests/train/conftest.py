@@ -1,7 +1,8 @@
 import pytest
 
 from cqnas_lerobot.data.dataset_config import DatasetConfig
-from cqnas_lerobot.data.generate import GenerateConfig, generate
+from cqnas_lerobot.datagen.cli import generate
+from cqnas_lerobot.datagen.config import GenerateConfig
 
 
 @pytest.fixture(scope="session")

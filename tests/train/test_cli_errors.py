@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from cqnas_lerobot.data import generate
+from cqnas_lerobot.datagen import cli as datagen
 from cqnas_lerobot.train import cli
 
 
@@ -71,7 +71,7 @@ def test_help_lists_the_policy_options_and_policy_path(monkeypatch, capsys):
 
 def test_datagen_config_error_is_one_line(capsys):
     with pytest.raises(SystemExit) as exit_info:
-        generate.main(["--num_episodes=0"])
+        datagen.main(["--num_episodes=0"])
     err = capsys.readouterr().err
     assert exit_info.value.code == 1
     assert last_line(err) == "cqnas-datagen: error: num_episodes=0 must be >= 1"

@@ -17,7 +17,8 @@ from lerobot.envs.configs import AlohaEnv, MetaworldEnv
 
 import cqnas_lerobot.policy  # noqa: F401 - registers --policy.type=cqnas
 from cqnas_lerobot.data.dataset_config import DatasetConfig
-from cqnas_lerobot.data.generate import GenerateConfig, generate
+from cqnas_lerobot.datagen.cli import generate
+from cqnas_lerobot.datagen.config import GenerateConfig
 from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
 from cqnas_lerobot.policy import CQNASConfig
 from cqnas_lerobot.train.cli import Trainer

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from cqnas_lerobot.data import generate
+from cqnas_lerobot.datagen import cli as datagen
 from cqnas_lerobot.run_lock import LOCK_NAME, FolderLock, lock_path
 from cqnas_lerobot.train import cli
 from cqnas_lerobot.train.run_log import plot_learning_curve
@@ -120,7 +120,7 @@ def test_a_second_datagen_on_a_dataset_folder_is_refused(capsys, tmp_path, other
     holder = other_writer(root, beside=True)
     args = ["--task=reach-v3", "--obs_type=state", "--num_episodes=1", "--max_episode_steps=5",
             f"--dataset.root={root}", "--dataset.repo_id=local/reach"]  # fmt: skip
-    code = generate.main(args)
+    code = datagen.main(args)
     err = capsys.readouterr().err
     assert code == 1
     assert last_line(err).startswith(

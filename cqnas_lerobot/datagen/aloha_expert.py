@@ -5,7 +5,7 @@
 2. the joint trajectory of that episode (6 arm joints per arm, and the normalised gripper COMMAND, not the
    measured finger position: a closed gripper is blocked open by the cube it holds) is recorded;
 3. the recording is replayed as absolute joint targets in the joint-space env with the same object poses
-   (cqnas_lerobot/data/aloha_generate.py).
+   (cqnas_lerobot/datagen/aloha.py).
 
 Transfer-cube: the right arm goes above the cube, down, closes and lifts it to the meeting point; the left
 arm meets it turned 90 degrees about x and closes, the right gripper opens, the arms move apart (stage

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from cqnas_lerobot.data.aloha_expert import EXPERT_STEPS, run_expert
-from cqnas_lerobot.data.aloha_generate import STEP_SCALE, NoisyJointTracker
-from cqnas_lerobot.data.generate import GenerateConfig, main
-from cqnas_lerobot.data.noise import HumanNoise, get_preset
+from cqnas_lerobot.datagen.aloha import STEP_SCALE, NoisyJointTracker
+from cqnas_lerobot.datagen.aloha_expert import EXPERT_STEPS, run_expert
+from cqnas_lerobot.datagen.cli import main
+from cqnas_lerobot.datagen.config import GenerateConfig
+from cqnas_lerobot.datagen.noise import HumanNoise, get_preset
 from cqnas_lerobot.envs.aloha_env import AlohaEnv
 
 REPO = Path(__file__).resolve().parents[2]

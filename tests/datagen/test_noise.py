@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cqnas_lerobot.data.noise import PRESETS, HumanNoise, NoiseConfig, action_jerk, get_preset
+from cqnas_lerobot.datagen.noise import PRESETS, HumanNoise, NoiseConfig, action_jerk, get_preset
 
 
 def smooth_expert(T=150):

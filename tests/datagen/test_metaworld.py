@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from cqnas_lerobot.data.dataset_config import DatasetConfig
-from cqnas_lerobot.data.generate import main
 from cqnas_lerobot.data.loader import load_dataset
+from cqnas_lerobot.datagen.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
 LOAD_SNIPPET = (
@@ -62,7 +62,7 @@ def test_sigint_leaves_a_loadable_dataset(tmp_path):
     cmd = [
         sys.executable,
         "-m",
-        "cqnas_lerobot.data.generate",
+        "cqnas_lerobot.datagen.cli",
         "--obs_type=state",
         "--noise=noisy",
         "--num_episodes=200",
