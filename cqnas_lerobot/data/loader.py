@@ -6,6 +6,10 @@
     stats = policy_stats(data)                     # meta.stats with the action margin: for the processor
 
 The sampler returns RAW values; the policy's processor normalises with `policy_stats`.
+
+`load_dataset` checks all it can from the metadata first (schema, episodes, the frame cache's size), so a bad
+config is refused in seconds; then it reads the frames (dataset_frames.py), labels them and decodes the
+cameras.
 """
 
 from __future__ import annotations
@@ -16,18 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
-from cqnas_lerobot.action_range import rescale_actions
 from cqnas_lerobot.batch_layout import ACTION, OBS_IMAGE, OBS_IMAGES_PREFIX, OBS_STATE
 from cqnas_lerobot.data import labels
 from cqnas_lerobot.data.dataset_config import DatasetConfig, DatasetValidationError
+from cqnas_lerobot.data.dataset_frames import Frames, check_finite, column, decode_cameras, read_frames
 from cqnas_lerobot.data.partial import UNFINISHED_FIX, read_progress, unfinished_note
 from cqnas_lerobot.data.sampler import EpisodeBuffer
-from cqnas_lerobot.data.video_frames import (
-    available_memory_bytes,
-    decode_video_into,
-    estimate_cache_bytes,
-    resize_frame,
-)
+from cqnas_lerobot.data.video_frames import available_memory_bytes, estimate_cache_bytes
 
 logger = logging.getLogger(__name__)
 
@@ -86,37 +85,48 @@ def resolve_camera_key(name: str) -> str:
     return OBS_IMAGES_PREFIX + name
 
 
-def _column(table, key: str, n: int) -> np.ndarray:
-    col = table.column(key).combine_chunks()
-    if hasattr(col, "flatten") and str(col.type).startswith(("fixed_size_list", "list")):
-        return np.asarray(col.flatten()).reshape(n, -1)
-    return np.asarray(col)
+def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
+    """Open `cfg`'s dataset with LeRobot, validate it against `cfg`, decode its cameras into memory. Every
+    check that needs only the metadata runs before any data is read, and the cache size before any pixel."""
+    meta = open_metadata(cfg)
+    schema = check_schema(cfg, meta)
+    episodes, num_frames = select_episodes(cfg, meta)
+    image_shapes = check_frame_cache(cfg, schema, num_frames)
+    frames = read_frames(
+        cfg, meta, episodes, num_frames, schema.action_dim, schema.state_dim, schema.cameras, tolerance_s
+    )
+    success, rewards, dones = label_episodes(cfg, meta.features, frames)
+    images = decode_cameras(meta, frames, image_shapes, tolerance_s, cfg.image_hw)
+    return OfflineData(
+        repo_id=cfg.repo_id,
+        fps=meta.fps,
+        actions=frames.actions,
+        rewards=rewards,
+        dones=dones,
+        episode_index=frames.episode_ids.astype(np.int64),
+        episode_lengths=frames.lengths.astype(np.int64),
+        episode_success=success,
+        states=frames.states,
+        images=images,
+        state_key=cfg.state_key,
+        action_key=cfg.action_key,
+        meta_stats=frames.meta_stats,
+        action_margin=cfg.action_margin,
+        tasks=list(meta.tasks.index) if meta.tasks is not None else [],
+    )
 
 
-def _check_vector_feature(repo: str, key: str, ft: dict, what: str, field_name: str) -> int:
-    if ft["dtype"] not in FLOAT_DTYPES:
-        raise DatasetValidationError(
-            f"{repo}: '{key}' ({what}, DatasetConfig.{field_name}) has dtype {ft['dtype']}; it must be a float "
-            f"vector: point {field_name} at a float feature or convert the column"
-        )
-    if len(ft["shape"]) != 1:
-        raise DatasetValidationError(
-            f"{repo}: '{key}' ({what}, DatasetConfig.{field_name}) has shape {tuple(ft['shape'])}; it must be 1-D "
-            f"[dim]: flatten it in the dataset or choose another {field_name}"
-        )
-    return int(ft["shape"][0])
+def open_metadata(cfg: DatasetConfig):
+    """LeRobot's metadata of `cfg`'s dataset; one it cannot open is refused with the reason and the fix."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
-
-def _check_finite(repo: str, key: str, arr: np.ndarray, frame_episode: np.ndarray) -> None:
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        rows = np.flatnonzero(bad.reshape(len(arr), -1).any(1))
-        eps = np.unique(frame_episode[rows])
-        raise DatasetValidationError(
-            f"{repo}: '{key}' has {int(bad.sum())} NaN/inf values in {len(rows)} frames (episodes "
-            f"{eps[:10].tolist()}{'...' if len(eps) > 10 else ''}): drop those episodes with "
-            f"DatasetConfig.episodes or clean the dataset"
-        )
+    try:
+        meta = LeRobotDatasetMetadata(cfg.repo_id, root=cfg.root)
+    except Exception as e:  # noqa: BLE001 - re-raised with the fix
+        raise DatasetValidationError(_not_found_message(cfg, e)) from e
+    if cfg.root and (note := unfinished_note(Path(cfg.root))):
+        logger.warning("%s", note)
+    return meta
 
 
 def _not_found_message(cfg: DatasetConfig, err: Exception) -> str:
@@ -141,20 +151,20 @@ def _not_found_message(cfg: DatasetConfig, err: Exception) -> str:
     )
 
 
-def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
-    """Open `cfg`'s dataset with LeRobot, validate it against `cfg`, decode its cameras into memory."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+@dataclass
+class Schema:
+    """What `cfg` selects from the dataset's features, checked against them."""
 
-    try:
-        meta = LeRobotDatasetMetadata(cfg.repo_id, root=cfg.root)
-    except Exception as e:  # noqa: BLE001 - re-raised with the fix
-        raise DatasetValidationError(_not_found_message(cfg, e)) from e
-    if cfg.root and (note := unfinished_note(Path(cfg.root))):
-        logger.warning("%s", note)
-    repo = cfg.repo_id
-    features = meta.features
+    action_dim: int
+    state_dim: int | None  # None: pixels only
+    cameras: list[str]
+    camera_hw: dict[str, tuple[int, int]]  # each camera's stored (h, w)
 
-    # ── schema checks, before reading any data ──
+
+def check_schema(cfg: DatasetConfig, meta) -> Schema:
+    """The action, state, cameras and label columns `cfg` names, checked against the features in
+    meta/info.json (no data read)."""
+    repo, features = cfg.repo_id, meta.features
     if cfg.fps is not None and cfg.fps != meta.fps:
         raise DatasetValidationError(
             f"{repo}: DatasetConfig.fps={cfg.fps} but the dataset is recorded at {meta.fps} fps: set fps={meta.fps} or null"
@@ -174,44 +184,68 @@ def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
                 f"or null for pixels only"
             )
         state_dim = _check_vector_feature(repo, cfg.state_key, features[cfg.state_key], "state", "state_key")
-
-    if cfg.camera_keys is None:
-        cameras = [k for k in meta.camera_keys if k not in meta.depth_keys]
-    else:
-        cameras = [resolve_camera_key(c) for c in cfg.camera_keys]
-        for cam in cameras:
-            if cam not in features:
-                raise DatasetValidationError(
-                    f"{repo}: camera '{cam}' (DatasetConfig.camera_keys) is not in the dataset; its cameras are "
-                    f"{meta.camera_keys}: fix camera_keys"
-                )
-            if features[cam]["dtype"] not in ("video", "image"):
-                raise DatasetValidationError(
-                    f"{repo}: camera '{cam}' (DatasetConfig.camera_keys) has dtype {features[cam]['dtype']}, not "
-                    f"video/image: remove it from camera_keys"
-                )
+    cameras = _select_cameras(cfg, meta)
     if state_dim is None and not cameras:
         raise DatasetValidationError(
             f"{repo}: DatasetConfig selects no state (state_key=null) and no camera: set state_key or camera_keys"
         )
-    cam_hw = {}
-    for cam in cameras:
-        shape = tuple(int(s) for s in features[cam]["shape"])
-        names = features[cam].get("names") or []
-        chw = len(shape) == 3 and names[:1] == ["channels"]
-        channels = shape[0] if chw else shape[-1]
-        if len(shape) != 3 or channels != 3:
-            raise DatasetValidationError(
-                f"{repo}: camera '{cam}' has shape {shape}; an RGB camera (h, w, 3) is needed: drop it from "
-                f"DatasetConfig.camera_keys"
-            )
-        cam_hw[cam] = shape[1:] if chw else shape[:2]
-
-    rule = cfg.label_rule
-    if (why := rule.missing_column(features, "DatasetConfig.")) is not None:
+    camera_hw = {cam: _rgb_hw(repo, cam, features[cam]) for cam in cameras}
+    if (why := cfg.label_rule.missing_column(features, "DatasetConfig.")) is not None:
         raise DatasetValidationError(f"{repo}: {why}")
+    return Schema(action_dim, state_dim, cameras, camera_hw)
 
-    # ── episodes ──
+
+def _check_vector_feature(repo: str, key: str, ft: dict, what: str, field_name: str) -> int:
+    if ft["dtype"] not in FLOAT_DTYPES:
+        raise DatasetValidationError(
+            f"{repo}: '{key}' ({what}, DatasetConfig.{field_name}) has dtype {ft['dtype']}; it must be a float "
+            f"vector: point {field_name} at a float feature or convert the column"
+        )
+    if len(ft["shape"]) != 1:
+        raise DatasetValidationError(
+            f"{repo}: '{key}' ({what}, DatasetConfig.{field_name}) has shape {tuple(ft['shape'])}; it must be 1-D "
+            f"[dim]: flatten it in the dataset or choose another {field_name}"
+        )
+    return int(ft["shape"][0])
+
+
+def _select_cameras(cfg: DatasetConfig, meta) -> list[str]:
+    """DatasetConfig.camera_keys (each one a camera of the dataset), by default every camera but depth."""
+    if cfg.camera_keys is None:
+        return [k for k in meta.camera_keys if k not in meta.depth_keys]
+    repo, features = cfg.repo_id, meta.features
+    cameras = [resolve_camera_key(c) for c in cfg.camera_keys]
+    for cam in cameras:
+        if cam not in features:
+            raise DatasetValidationError(
+                f"{repo}: camera '{cam}' (DatasetConfig.camera_keys) is not in the dataset; its cameras are "
+                f"{meta.camera_keys}: fix camera_keys"
+            )
+        if features[cam]["dtype"] not in ("video", "image"):
+            raise DatasetValidationError(
+                f"{repo}: camera '{cam}' (DatasetConfig.camera_keys) has dtype {features[cam]['dtype']}, not "
+                f"video/image: remove it from camera_keys"
+            )
+    return cameras
+
+
+def _rgb_hw(repo: str, cam: str, ft: dict) -> tuple[int, int]:
+    """An RGB camera's stored (h, w), whether its feature is (h, w, 3) or (3, h, w) (names say which)."""
+    shape = tuple(int(s) for s in ft["shape"])
+    names = ft.get("names") or []
+    chw = len(shape) == 3 and names[:1] == ["channels"]
+    channels = shape[0] if chw else shape[-1]
+    if len(shape) != 3 or channels != 3:
+        raise DatasetValidationError(
+            f"{repo}: camera '{cam}' has shape {shape}; an RGB camera (h, w, 3) is needed: drop it from "
+            f"DatasetConfig.camera_keys"
+        )
+    return shape[1:] if chw else shape[:2]
+
+
+def select_episodes(cfg: DatasetConfig, meta) -> tuple[list[int], int]:
+    """DatasetConfig.episodes (default: all), checked against meta/episodes -> (episodes, their frames)."""
+    repo = cfg.repo_id
     all_eps = list(range(meta.total_episodes))
     episodes = all_eps if cfg.episodes is None else sorted(set(cfg.episodes))
     bad_eps = [e for e in episodes if e not in range(meta.total_episodes)]
@@ -235,11 +269,14 @@ def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
             raise DatasetValidationError(
                 f"{repo}: DatasetConfig.success_episodes {missing[:10]} are not among the loaded episodes: fix them"
             )
+    return episodes, int(sum(lengths_all[e] for e in episodes))
 
-    # cache estimate before touching pixels
+
+def check_frame_cache(cfg: DatasetConfig, schema: Schema, num_frames: int) -> dict[str, tuple[int, int, int]]:
+    """The cached frame shape of each camera (3, h, w), at DatasetConfig.image_size or as stored; a cache
+    larger than max_cache_gb or than 90% of the free memory is refused before a pixel is decoded."""
     hw = cfg.image_hw
-    image_shapes = {cam: (3, *(hw if hw is not None else cam_hw[cam])) for cam in cameras}
-    num_frames = int(sum(lengths_all[e] for e in episodes))
+    image_shapes = {cam: (3, *(hw if hw is not None else schema.camera_hw[cam])) for cam in schema.cameras}
     need = estimate_cache_bytes(num_frames, image_shapes)
     if need:
         avail = available_memory_bytes()
@@ -247,123 +284,35 @@ def load_dataset(cfg: DatasetConfig, tolerance_s: float = 1e-4) -> OfflineData:
         detail = " + ".join(f"{num_frames} x {s[0]}x{s[1]}x{s[2]} ({k})" for k, s in image_shapes.items())
         if need > limit or (avail is not None and need > 0.9 * avail):
             raise DatasetValidationError(
-                f"{repo}: the uint8 frame cache needs {need / 2**30:.2f} GiB ({detail}) > "
+                f"{cfg.repo_id}: the uint8 frame cache needs {need / 2**30:.2f} GiB ({detail}) > "
                 f"{'DatasetConfig.max_cache_gb=' + str(cfg.max_cache_gb) if need > limit else f'available memory {avail / 2**30:.2f} GiB'}"
                 f": set a smaller image_size, fewer camera_keys or fewer episodes"
             )
         logger.info("frame cache: %.2f GiB (%s)", need / 2**30, detail)
+    return image_shapes
 
-    # ── read the parquet data through LeRobot ──
-    ds = LeRobotDataset(
-        cfg.repo_id,
-        root=cfg.root,
-        episodes=None if cfg.episodes is None else episodes,
-        video_backend=cfg.video_backend,
-        download_videos=bool(cameras),
-        tolerance_s=tolerance_s,
-    )
-    table = ds.hf_dataset.data
-    n = table.num_rows
-    frame_ep = np.asarray(table.column("episode_index"))
-    order = np.argsort(np.asarray(table.column("index")), kind="stable")
-    if not np.all(order == np.arange(n)):
-        table = table.take(order)
-        frame_ep = frame_ep[order]
-    ep_ids, ep_first, ep_counts = np.unique(frame_ep, return_index=True, return_counts=True)
-    if n != num_frames or ep_ids.tolist() != episodes:
-        raise DatasetValidationError(
-            f"{repo}: the parquet data ({n} frames, episodes {ep_ids[:5].tolist()}...) disagrees with meta/episodes "
-            f"({num_frames} frames): the dataset is incomplete; re-download or re-create it"
-        )
 
-    actions = _column(table, cfg.action_key, n).astype(np.float32, copy=False)
-    if actions.shape != (n, action_dim):
-        raise DatasetValidationError(
-            f"{repo}: '{cfg.action_key}' holds shape {actions.shape[1:]} but info.json declares ({action_dim},): the dataset is inconsistent"
-        )
-    _check_finite(repo, cfg.action_key, actions, frame_ep)
-    meta_stats = dict(meta.stats or {})
-    if cfg.rescale_actions is not None:  # into the env's units: the actions and the stats that normalise them
-        actions, meta_stats[cfg.action_key] = rescale_actions(
-            actions, meta_stats.get(cfg.action_key), cfg.rescale_actions
-        )
-    states = None
-    if cfg.state_key is not None:
-        states = _column(table, cfg.state_key, n).astype(np.float32, copy=False)
-        if states.shape != (n, state_dim):
-            raise DatasetValidationError(
-                f"{repo}: '{cfg.state_key}' holds shape {states.shape[1:]} but info.json declares ({state_dim},): the dataset is inconsistent"
-            )
-        _check_finite(repo, cfg.state_key, states, frame_ep)
-
-    # ── success and reward labelling: the rule of cqnas_lerobot/data/labels.py ──
-    starts = ep_first.astype(np.int64)
-    ends = starts + ep_counts
+def label_episodes(
+    cfg: DatasetConfig, features: dict, frames: Frames
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(success [E], rewards [N], dones [N]) by the rule of cqnas_lerobot/data/labels.py."""
+    rule, repo, table, n = cfg.label_rule, cfg.repo_id, frames.table, frames.num_frames
     column_max = {
-        key: np.maximum.reduceat(_column(table, key, n).reshape(n, -1).max(1).astype(np.float32), starts)
+        key: np.maximum.reduceat(
+            column(table, key, n).reshape(n, -1).max(1).astype(np.float32), frames.starts
+        )
         for key in rule.columns_read(features)
     }
-    success = labels.episode_success(rule, features, ep_ids, column_max)
+    success = labels.episode_success(rule, features, frames.episode_ids, column_max)
     if rule.require_demos and not success.any():
         raise DatasetValidationError(f"{repo}: {labels.no_demo_message(rule, features, 'DatasetConfig.')}")
     is_last = np.zeros(n, bool)
-    is_last[ends - 1] = True
-    rewards, dones = labels.sparse_labels(np.repeat(success, ep_counts), is_last)
+    is_last[frames.ends - 1] = True
+    rewards, dones = labels.sparse_labels(np.repeat(success, frames.lengths), is_last)
     if rule.reward_from == "column":
-        rewards = _column(table, cfg.reward_key, n).reshape(n).astype(np.float32)
-        _check_finite(repo, cfg.reward_key, rewards, frame_ep)
-
-    # ── pixels: decode each camera once into the uint8 cache ──
-    images: dict[str, np.ndarray] = {}
-    if cameras:
-        timestamps = np.asarray(table.column("timestamp"), dtype=np.float64)
-        ep_meta = meta.episodes
-        for cam in cameras:
-            out = np.empty((n, *image_shapes[cam]), np.uint8)
-            if cam in meta.video_keys:
-                from_ts = dict(
-                    zip(ep_meta["episode_index"], ep_meta[f"videos/{cam}/from_timestamp"], strict=True)
-                )
-                by_file: dict[Path, list[int]] = {}
-                for i, e in enumerate(ep_ids.tolist()):
-                    by_file.setdefault(meta.root / meta.get_video_file_path(e, cam), []).append(i)
-                for path, ep_pos in by_file.items():
-                    rows = np.concatenate([np.arange(starts[i], ends[i]) for i in ep_pos])
-                    shift = np.concatenate([np.full(ep_counts[i], from_ts[int(ep_ids[i])]) for i in ep_pos])
-                    decode_video_into(out, path, timestamps[rows] + shift, rows, tolerance_s, hw)
-            else:  # PNG images stored in the parquet files
-                import io
-
-                from PIL import Image
-
-                col = table.column(cam).combine_chunks()
-                for i, item in enumerate(col.to_pylist()):
-                    img = (
-                        Image.open(io.BytesIO(item["bytes"]))
-                        if item.get("bytes")
-                        else Image.open(item["path"])
-                    )
-                    out[i] = resize_frame(np.asarray(img.convert("RGB")), hw).transpose(2, 0, 1)
-            images[cam] = out
-
-    tasks = list(meta.tasks.index) if meta.tasks is not None else []
-    return OfflineData(
-        repo_id=repo,
-        fps=meta.fps,
-        actions=actions,
-        rewards=rewards,
-        dones=dones,
-        episode_index=ep_ids.astype(np.int64),
-        episode_lengths=ep_counts.astype(np.int64),
-        episode_success=success,
-        states=states,
-        images=images,
-        state_key=cfg.state_key,
-        action_key=cfg.action_key,
-        meta_stats=meta_stats,
-        action_margin=cfg.action_margin,
-        tasks=tasks,
-    )
+        rewards = column(table, cfg.reward_key, n).reshape(n).astype(np.float32)
+        check_finite(repo, cfg.reward_key, rewards, frames.frame_episode)
+    return success, rewards, dones
 
 
 def policy_stats(data: OfflineData, action_margin: float | None = None) -> dict[str, dict[str, np.ndarray]]:

@@ -1,6 +1,6 @@
 """The offline-to-online run of cqnas-train: one `Trainer` holds its state; `update()` is one gradient step,
 `run()` the whole run (offline phase, online phase, export). The online phase's loop (acting, storing and
-relabelling episodes) is in online_phase.py, a mixin of Trainer.
+relabelling episodes) is online_phase.py's OnlinePhase, built from the trainer's parts when the phase starts.
 
 Data path: LeRobot dataset -> EpisodeBuffer (+ online EpisodeBuffer) -> ReplayMixer (256 all + 256 demo)
 -> preprocessor (normalise) -> CQNASPolicy.forward -> AdamW -> policy.update() (target critic).
@@ -16,7 +16,6 @@ main process and the others stop after the offline checkpoint.
 
 from __future__ import annotations
 
-import functools
 import json
 import logging
 import time
@@ -32,7 +31,7 @@ from lerobot.utils.utils import init_logging
 from tqdm import tqdm
 
 from cqnas_lerobot.batch_layout import BC_PROPOSAL, DEMO
-from cqnas_lerobot.data.loader import load_dataset, policy_stats
+from cqnas_lerobot.data.loader import OfflineData, load_dataset, policy_stats
 from cqnas_lerobot.envs.lerobot_envs import action_bounds, env_processors, make_online_envs
 from cqnas_lerobot.policy import CQNASPolicy
 from cqnas_lerobot.train.checkpointing import Checkpointing
@@ -65,67 +64,99 @@ def copy_label_rule(dataset_cfg, policy_cfg) -> None:
     policy_cfg.success_episodes = list(dataset_cfg.success_episodes)
 
 
-class Trainer(Checkpointing, OnlinePhase):
+def build_accelerator(cpu: bool) -> Accelerator:
+    """As lerobot-train: accelerate picks the device (cuda:<local rank> under a multi-GPU launch), CPU when
+    the policy asks for it; unused parameters are allowed (e.g. no demo in a batch). The policy runs its own
+    bf16 autocast (policy.use_bf16_autocast), so accelerate's mixed precision stays off."""
+    accelerator = Accelerator(
+        step_scheduler_with_optimizer=False,
+        kwargs_handlers=[DistributedDataParallelKwargs(find_unused_parameters=True)],
+        cpu=cpu,
+    )
+    init_logging(accelerator=accelerator)  # INFO on the main process's console (lerobot-train's setup)
+    return accelerator
+
+
+def build_policy(pcfg, data: OfflineData, device: torch.device) -> tuple[CQNASPolicy, object, object]:
+    """The policy (on `device`, in training mode) and its pre/post-processors, which own normalisation (and
+    the action margin), as under lerobot-train: from --policy.path, else new with the dataset's stats."""
+    stats = policy_stats(data, action_margin=0.0)
+    if pcfg.pretrained_path:
+        policy = CQNASPolicy.from_pretrained(pcfg.pretrained_path, config=pcfg)
+        pre, post = make_pre_post_processors(pcfg, pretrained_path=str(pcfg.pretrained_path))
+    else:
+        policy = CQNASPolicy(pcfg, dataset_stats=stats)
+        pre, post = make_pre_post_processors(pcfg, dataset_stats=stats)
+    policy.to(device).train()
+    return policy, pre, post
+
+
+def build_actor(policy: CQNASPolicy, pre, post, env_pre, env_post, data: OfflineData) -> Actor:
+    """The acting path (rollout.py); the replay stores env frames at the dataset's size."""
+    frame_shapes, _ = dataset_features(data)
+    shapes = {k: tuple(f.shape) for k, f in frame_shapes.items()}
+    return Actor(policy, pre, post, env_pre, env_post, shapes)
+
+
+def build_optimizer(accelerator: Accelerator, pcfg, policy: CQNASPolicy):
+    """(model, optimizer, grad_clip): `model` is what the update calls, the DDP wrapper in a multi-process
+    offline phase, else the policy."""
+    preset = pcfg.get_optimizer_preset()
+    model, optimizer = accelerator.prepare(policy, preset.build(policy.get_optim_params()))
+    return model, optimizer, preset.grad_clip_norm
+
+
+def build_replay(cfg: CQNASTrainConfig, data: OfflineData, policy: CQNASPolicy) -> ReplayMixer:
+    """The dataset's episodes as the offline buffer, beside an empty online one."""
+    pcfg = cfg.policy
+    offline = data.to_buffer(pcfg.frame_stack, pcfg.action_sequence, pcfg.horizon)
+    if policy.bc is not None:  # the BC prior's proposal at every demo frame, computed once
+        t0 = time.perf_counter()
+        offline.set_proposals(policy.bc.raw_proposals(offline.row_frames()).numpy())
+        log.info("BC prior %s: proposals for %d demo frames (%.1f s)", pcfg.bc_policy_path,
+                 offline.num_frames, time.perf_counter() - t0)  # fmt: skip
+    return ReplayMixer(offline, empty_like(offline), cfg.replay_sampling)
+
+
+class Trainer(Checkpointing):
     """Holds the run's state; `update()` is one gradient step, `run()` the whole offline-to-online run."""
 
     def __init__(self, cfg: CQNASTrainConfig):
-        self.cfg = cfg
-        self.run_dir = Path(cfg.output_dir)
-        pcfg = cfg.policy
-        # As lerobot-train: accelerate picks the device (cuda:<local rank> under a multi-GPU launch), CPU when
-        # the policy asks for it; unused parameters are allowed (e.g. no demo in a batch). The policy runs its
-        # own bf16 autocast (policy.use_bf16_autocast), so accelerate's mixed precision stays off.
-        self.accelerator = Accelerator(
-            step_scheduler_with_optimizer=False,
-            kwargs_handlers=[DistributedDataParallelKwargs(find_unused_parameters=True)],
-            cpu=pcfg.device == "cpu",
-        )
-        self.is_main = self.accelerator.is_main_process
-        # INFO on the main process's console (lerobot-train's setup)
-        init_logging(accelerator=self.accelerator)
+        self.cfg, self.run_dir, pcfg = cfg, Path(cfg.output_dir), cfg.policy
+        # Built in dependency order. The accelerator first: it says the device and which process is the main
+        # one (the only one that opens an env). The env's processors before the dataset: its checks reset the
+        # evaluation env through them. The dataset before the policy: its features and stats shape it. The
+        # policy before the optimizer (its parameters) and the replay (the BC prior's proposals).
+        self.accelerator = build_accelerator(cpu=pcfg.device == "cpu")
+        self.is_main, self.device = self.accelerator.is_main_process, self.accelerator.device
         # The env's processors and episode rules are lerobot-eval's, whatever --env.type (lerobot_envs.py).
         self.env_pre, self.env_post = env_processors(cfg.env, pcfg)
         self.envs = self.eval_envs = None
-        if (schema := dataset_schema(cfg.dataset)) is not None:
-            self.check_features(*schema)  # from the metadata: refused before a frame is decoded
-        with self.accelerator.main_process_first():  # a hub dataset is downloaded once, then read by all
-            self.data = load_dataset(cfg.dataset)
-        if schema is None:
-            self.check_features(*dataset_features(self.data))
-        if not pcfg.input_features:
-            pcfg.input_features, pcfg.output_features = dataset_features(self.data)
-        copy_label_rule(cfg.dataset, pcfg)
-        self.device = self.accelerator.device
-        # The policy's processor owns normalisation (and the action margin), as under lerobot-train.
-        stats = policy_stats(self.data, action_margin=0.0)
-        if pcfg.pretrained_path:
-            self.policy = CQNASPolicy.from_pretrained(pcfg.pretrained_path, config=pcfg)
-            self.pre, self.post = make_pre_post_processors(pcfg, pretrained_path=str(pcfg.pretrained_path))
-        else:
-            self.policy = CQNASPolicy(pcfg, dataset_stats=stats)
-            self.pre, self.post = make_pre_post_processors(pcfg, dataset_stats=stats)
-        self.policy.to(self.device).train()
-        frame_shapes, _ = dataset_features(self.data)  # the replay stores env frames at the dataset's size
-        self.actor = Actor(
-            self.policy, self.pre, self.post, self.env_pre, self.env_post,
-            {k: tuple(f.shape) for k, f in frame_shapes.items()},
-        )  # fmt: skip
-        self.optimizer = pcfg.get_optimizer_preset().build(self.policy.get_optim_params())
-        self.grad_clip = pcfg.get_optimizer_preset().grad_clip_norm
-        # `model` is what the update calls: the DDP wrapper in a multi-process offline phase, else the policy.
-        self.model, self.optimizer = self.accelerator.prepare(self.policy, self.optimizer)
+        self.data = self._build_dataset()
+        self.policy, self.pre, self.post = build_policy(pcfg, self.data, self.device)
+        self.actor = build_actor(self.policy, self.pre, self.post, self.env_pre, self.env_post, self.data)
+        self.model, self.optimizer, self.grad_clip = build_optimizer(self.accelerator, pcfg, self.policy)
         self.data_parallel = self.accelerator.num_processes > 1
-
-        offline = self.data.to_buffer(pcfg.frame_stack, pcfg.action_sequence, pcfg.horizon)
-        if self.policy.bc is not None:  # the BC prior's proposal at every demo frame, computed once
-            t0 = time.perf_counter()
-            offline.set_proposals(self.policy.bc.raw_proposals(offline.row_frames()).numpy())
-            log.info("BC prior %s: proposals for %d demo frames (%.1f s)", pcfg.bc_policy_path,
-                     offline.num_frames, time.perf_counter() - t0)  # fmt: skip
-        self.replay = ReplayMixer(offline, empty_like(offline), cfg.replay_sampling)
+        self.replay = build_replay(cfg, self.data, self.policy)
         self.rng = np.random.default_rng(cfg.seed)
         self.state = {"update": 0, "env_step": 0, "online_episodes": 0, "online_successes": 0, "evals": []}
         self._own_random_streams()
+
+    def _build_dataset(self) -> OfflineData:
+        """The dataset, checked against the policy and the env: from its metadata before a frame is decoded
+        where the metadata says the features, else once loaded. The policy's features and label rule are
+        filled in from it."""
+        cfg, pcfg = self.cfg, self.cfg.policy
+        if (schema := dataset_schema(cfg.dataset)) is not None:
+            self.check_features(*schema)
+        with self.accelerator.main_process_first():  # a hub dataset is downloaded once, then read by all
+            data = load_dataset(cfg.dataset)
+        if schema is None:
+            self.check_features(*dataset_features(data), data)
+        if not pcfg.input_features:
+            pcfg.input_features, pcfg.output_features = dataset_features(data)
+        copy_label_rule(cfg.dataset, pcfg)
+        return data
 
     def _make_envs(self, n_envs: int):
         cfg = self.cfg
@@ -133,9 +164,10 @@ class Trainer(Checkpointing, OnlinePhase):
         with children_ignore_ctrl_c():  # a stop is the main process's to take (stopping.py)
             return make_online_envs(cfg.env, n_envs, cfg.async_envs, cfg.max_episode_steps, sparse)
 
-    def check_features(self, inputs: dict, outputs: dict) -> None:
+    def check_features(self, inputs: dict, outputs: dict, data: OfflineData | None = None) -> None:
         """Dataset vs policy (its config), then vs one real reset of the evaluation env (kept for the
-        evaluations): each mismatch is refused with one line naming both shapes and the flag."""
+        evaluations): each mismatch is refused with one line naming both shapes and the flag. `data`: the
+        loaded dataset, whose actions are checked against the env's range (None: from the metadata only)."""
         cfg, t0 = self.cfg, time.perf_counter()
         if cfg.policy.input_features:
             check_policy_matches_dataset(cfg.policy, inputs, outputs)
@@ -145,20 +177,8 @@ class Trainer(Checkpointing, OnlinePhase):
         see = lambda obs, tasks: observe(obs, tasks, self.env_pre)  # noqa: E731
         self.eval_envs = check_env(cfg.env, make, see, cfg.eval_seed, inputs, outputs)
         self.action_space = self.eval_envs.single_action_space
-        check_action_range(cfg.dataset, cfg.env, self.eval_envs, getattr(self, "data", None))
+        check_action_range(cfg.dataset, cfg.env, self.eval_envs, data)
         log.info("dataset, policy and env agree on keys and shapes (%.1f s)", time.perf_counter() - t0)
-
-    @functools.cached_property
-    def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        return action_bounds(self.action_space, self.data.actions)
-
-    def to_frames(self, obs: dict) -> dict[str, np.ndarray]:
-        """Replay frames of env observations: what the policy sees, at the dataset's size."""
-        return self.actor.frames(self.actor.observe(obs, getattr(self.envs, "tasks", None)))
-
-    def random_actions(self, n: int) -> np.ndarray:
-        low, high = self.action_bounds
-        return self.rng.uniform(low, high, (n, len(low))).astype(np.float32)
 
     def _own_random_streams(self) -> None:
         """Each process draws its own batches and augmentations; process 0 keeps the single-process streams
@@ -236,10 +256,8 @@ class Trainer(Checkpointing, OnlinePhase):
             self.check_replicas_equal()
             if not self.is_main:
                 return {}
-            self.model, self.data_parallel = (
-                self.policy,
-                False,
-            )  # one actor loop: plain updates, no all-reduce
+            # one actor loop from here: plain updates, no all-reduce
+            self.model, self.data_parallel = self.policy, False
         self.online_phase()
         return self.finish()
 
@@ -253,7 +271,7 @@ class Trainer(Checkpointing, OnlinePhase):
         if self.is_main:
             log.info("offline phase: %d processes, weights identical on all", len(sums))
 
-    def _maybe(self, counter: int, phase: str, end: int) -> dict | None:
+    def eval_and_save_if_due(self, counter: int, phase: str, end: int) -> dict | None:
         """Periodic evaluation (its row is returned) and checkpoint; at the phase end the final ones run
         instead."""
         cfg, row = self.cfg, None
@@ -291,7 +309,7 @@ class Trainer(Checkpointing, OnlinePhase):
                                       "processes": procs, "samples_per_update": procs * 2 * cfg.batch_size,
                                       **info}, s["update"])  # fmt: skip
                     bar.set_postfix(loss=f"{info['loss']:.3f}", ups=f"{ups:.1f}")
-                self._maybe(s["update"], "offline", cfg.offline_steps)
+                self.eval_and_save_if_due(s["update"], "offline", cfg.offline_steps)
             bar.close()
             if self.is_main:
                 row = self.evaluate("offline", final=True)
@@ -302,6 +320,19 @@ class Trainer(Checkpointing, OnlinePhase):
                     log.info(
                         "offline phase: success %.2f over %d episodes", row["success_rate"], row["episodes"]
                     )
+
+    @checkpoint_on_error
+    def online_phase(self) -> None:
+        cfg = self.cfg
+        if cfg.online_steps == 0 or self._phase_done("online"):
+            return
+        self.envs = self._make_envs(cfg.n_envs)  # the trainer's: finish() closes them
+        OnlinePhase(
+            cfg=cfg, state=self.state, envs=self.envs, actor=self.actor, online=self.replay.online,
+            bc=self.policy.bc, rng=self.rng, action_bounds=action_bounds(self.action_space, self.data.actions),
+            run_log=self.log, update=self.update, evaluate=self.evaluate,
+            eval_and_save_if_due=self.eval_and_save_if_due, save=self.save, stop_point=self.stop_point,
+        ).run()  # fmt: skip
 
     def finish(self) -> dict:
         cfg, s = self.cfg, self.state

@@ -89,6 +89,7 @@ def test_offline_online_export_end_to_end(reach_state_dataset, tmp_path):
 
 def test_success_relabels_online_episode_as_demo(reach_state_dataset, tmp_path):
     from cqnas_lerobot.train.cli import Trainer
+    from cqnas_lerobot.train.online_phase import store_episode
     from cqnas_lerobot.train.rollout import EpisodeRecord
 
     trainer = Trainer(tiny_config(reach_state_dataset, tmp_path / "r"))
@@ -100,7 +101,7 @@ def test_success_relabels_online_episode_as_demo(reach_state_dataset, tmp_path):
                 np.zeros(4, np.float32),
                 float(success and t == 4),
             )
-        trainer.store_episode(record, success)
+        store_episode(trainer.replay.online, trainer.state, trainer.policy.bc, record, success)
     online = trainer.replay.online
     assert online.num_episodes == 2 and online.num_demo_episodes == 1
     assert set(online.demo_frames.tolist()) == set(range(5, 10))
