@@ -8,7 +8,7 @@ ACT) and the CQN baseline on noisy demonstrations? Learning curves on state Meta
 Runs every (noise, task, method, seed) cell of experiments/main_comparison.py at this budget, with an
 evaluation every EVAL_FREQ env steps (so each run is a learning curve), and keeps every finished run's small
 JSON record under --records (default results/campaign/<noise>/, committed): a run whose record exists is not
-run again, so the campaign continues on a fresh clone, on another machine, where the last session stopped.
+run again, so the campaign continues on a fresh clone, on another machine, where the last launch stopped.
 Then per (task, noise): IQM final success with 95% stratified bootstrap CIs, the IQM differences CQN-AS - ACT,
 CQN-AS - CQN and CQN-AS - its K=1 ablation with CIs and the probability of improvement (rliable), learning
 curves with 95% bands, performance profiles, and wall-clock per run; written to <records>/../summary.md and

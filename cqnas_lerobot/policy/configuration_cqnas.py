@@ -64,7 +64,7 @@ class CQNASConfig(PreTrainedConfig):
         acting_critic: Critic that acts (explores and evaluates): "target" (the authors' code) or "online".
         padded_steps: Sequence steps past the episode end (filled with the episode's last action): "train"
             (the authors' code: every loss covers all K steps, so heads k > 0 also learn where the reward
-            is) or "mask" (left out of every loss; this project's earlier behaviour, the campaign's runs).
+            is) or "mask" (left out of every loss; the campaign's runs were made with it).
         optimizer_lr, optimizer_weight_decay, optimizer_grad_clip_norm: AdamW preset (clip 0 = off).
         exploration_std: Gaussian noise on executed (normalised) actions when exploration is switched on.
         execution: How select_action runs sequences: "temporal_ensemble" (paper), "open_loop" (query every

@@ -51,7 +51,7 @@ def parse_args(
     p.add_argument(
         "--records", type=Path, default=None, metavar="DIR",
         help="also keep each finished run's JSON record here (e.g. under results/, committed); a record found "
-        "here counts as done, so a campaign continues on a fresh clone where the last session stopped",
+        "here counts as done, so a campaign continues on a fresh clone where the last launch stopped",
     )  # fmt: skip
     p.add_argument(
         "--reuse_from", nargs="+", type=Path, default=None, metavar="OUT",

@@ -41,7 +41,7 @@ def train_cqnas(args, run: Run, run_dir: Path, extra: dict | None = None) -> dic
             shutil.rmtree(run_dir, ignore_errors=True)
             walls.unlink(missing_ok=True)
             launch_args, log = train_args, run_dir.with_name(run_dir.name + ".log")
-        else:  # stopped mid-run (a session ended)
+        else:  # stopped mid-run (its launch was stopped)
             launch_args = [*train_args, "--resume=true"]
             log = run_dir.with_name(f"{run_dir.name}.resume_{last.name}.log")
         launch.run_counted("cqnas-train", launch_args, log, args.inprocess, walls)

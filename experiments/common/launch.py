@@ -61,7 +61,7 @@ def run_tool(tool: str, args: list[str], log_path: Path, inprocess: bool, env: d
 
 def run_counted(tool: str, args: list[str], log_path: Path, inprocess: bool, walls: Path, env=None) -> None:
     """run_tool, adding its wall seconds as a line to `walls`, also when it is stopped (SIGTERM, Ctrl-C): a
-    run resumed over several launches (sessions) costs the sum. A launch killed outright is not counted."""
+    run resumed over several launches costs the sum. A launch killed outright is not counted."""
     t0 = time.perf_counter()
     try:
         run_tool(tool, args, log_path, inprocess, env=env)

@@ -36,7 +36,7 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
         kept = run_paths(args.records, run)[0] if getattr(args, "records", None) else None
         tag = f"[{i + 1}/{len(runs)}] {run.setting} / {run.method.name} / {run.task} / seed {run.seed}"
         if kept is not None and kept.exists() and not path.exists():
-            write_json(path, json.loads(kept.read_text()))  # finished in an earlier session
+            write_json(path, json.loads(kept.read_text()))  # finished by an earlier launch
         if path.exists():
             record = json.loads(path.read_text())
             if _modes_owed(args, run, record):  # finished before --eval_modes: its policy is still on disk
