@@ -3,7 +3,6 @@
 --trust_checkpoint=true; the conversion keeps the exact state."""
 
 import json
-import logging
 import random
 import shutil
 import sys
@@ -43,19 +42,6 @@ def cli_args(dataset, out, *extra: str) -> list[str]:
         "--env.episode_length=15", "--policy.type=cqnas", *[f"--policy.{k}={v}" for k, v in TINY_POLICY.items()],
         f"--output_dir={out}", *[f"--{k}={v}" for k, v in RUN_FLAGS.items()], *extra,
     ]  # fmt: skip
-
-
-@pytest.fixture
-def fresh_logging():
-    """The root logger as a new cqnas-train process finds it: an earlier test's Trainer (LeRobot's
-    init_logging) left a handler on that test's closed captured stderr, and the level at NOTSET."""
-    root = logging.getLogger()
-    handlers, level = root.handlers[:], root.level
-    root.handlers.clear()
-    root.setLevel(logging.WARNING)
-    yield
-    root.handlers[:] = handlers
-    root.setLevel(level)
 
 
 def run_main(monkeypatch, capfd, argv: list[str]) -> tuple[int, str]:

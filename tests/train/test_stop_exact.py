@@ -4,7 +4,6 @@ every update owed for the env steps taken; the resumed run ends with the same up
 The stop's last line says what is saved and how to resume: no traceback, no progress bar after it."""
 
 import json
-import logging
 import os
 import signal
 import subprocess
@@ -35,19 +34,6 @@ def cli_args(dataset, out, online_steps: int) -> list[str]:
         "--async_envs=true", "--batch_size=8", "--eval_episodes=1", "--video_episodes=0", "--log_freq=4",
         "--seed=5",
     ]  # fmt: skip
-
-
-@pytest.fixture
-def fresh_logging():
-    """The root logger as a new cqnas-train process finds it: an earlier test's Trainer (LeRobot's
-    init_logging) left a handler on that test's closed captured stderr, and the level at NOTSET."""
-    root = logging.getLogger()
-    handlers, level = root.handlers[:], root.level
-    root.handlers.clear()
-    root.setLevel(logging.WARNING)
-    yield
-    root.handlers[:] = handlers
-    root.setLevel(level)
 
 
 def non_empty(text: str) -> list[str]:
