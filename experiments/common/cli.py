@@ -48,6 +48,9 @@ def parse_args(
     p.add_argument("--inprocess", action="store_true", help="run the tools in this process (no start-up)")
     p.add_argument("--eval_modes", action="store_true",
                    help="after each run, evaluate its final policy in every execution mode (experiments/common/modes.py)")  # fmt: skip
+    p.add_argument("--rerun_for_modes", action="store_true",
+                   help="with --eval_modes: train again a finished run that has no per-mode results and whose "
+                   "policy folder is gone (its earlier results kept in the record under earlier_run)")  # fmt: skip
     p.add_argument(
         "--records", type=Path, default=None, metavar="DIR",
         help="also keep each finished run's JSON record here (e.g. under results/, committed); a record found "

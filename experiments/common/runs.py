@@ -44,9 +44,15 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
                 for where in filter(None, (path, kept)):
                     write_json(where, record)
                 print(f"{tag}: execution modes evaluated", flush=True)
-            results.append(record)
-            print(f"{tag}: done already", flush=True)
-            continue
+            if not _rerun_owed(args, run, record):
+                results.append(record)
+                print(f"{tag}: done already", flush=True)
+                continue
+            earlier = record  # its policy is gone: trained again below, for its execution modes
+            path.unlink()
+            print(f"{tag}: no execution modes and its policy is gone: training it again", flush=True)
+        else:
+            earlier = None
         reused = find_reusable(args, run, run_dir) if train_fn is None else None
         if reused is not None:
             record = {**reused[1], "setting": run.setting, "method": run.method.name,
@@ -64,7 +70,7 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
             if path.exists():  # the other launch finished it between our check and the claim
                 record = json.loads(path.read_text())
             else:
-                record = _train(args, run, run_dir, path, kept, tag, train_fn or _default_train(run))
+                record = _train(args, run, run_dir, path, kept, tag, train_fn or _default_train(run), earlier)
         if record is not None:
             results.append(record)
     return results
@@ -75,12 +81,25 @@ def _modes_owed(args, run: Run, record: dict) -> bool:
             and "modes" not in record and Path(record.get("policy_dir") or "/nonexistent").is_dir())  # fmt: skip
 
 
+def _rerun_owed(args, run: Run, record: dict) -> bool:
+    """--rerun_for_modes: a finished run without per-mode results whose policy folder is gone (another
+    machine, a fresh clone) is trained again, since a run is deterministic on one machine."""
+    return (getattr(args, "rerun_for_modes", False) and getattr(args, "eval_modes", False)
+            and run.method.kind in ("cqnas", "act", "act_prior") and "modes" not in record
+            and not Path(record.get("policy_dir") or "/nonexistent").is_dir())  # fmt: skip
+
+
+EARLIER_KEYS = ("offline_success", "final_success", "final_successes", "wall_s", "command")
+
+
 def _default_train(run: Run):
     return {"act": train_act, "act_prior": train_with_act_prior}.get(run.method.kind, train_cqnas)
 
 
-def _train(args, run: Run, run_dir: Path, path: Path, kept: Path | None, tag: str, fn) -> dict | None:
-    """Train one cell and write its record (out/ and records/); None if it failed (written beside it)."""
+def _train(args, run: Run, run_dir: Path, path: Path, kept: Path | None, tag: str, fn,
+           earlier: dict | None = None) -> dict | None:  # fmt: skip
+    """Train one cell and write its record (out/ and records/); None if it failed (written beside it).
+    A run trained again (--rerun_for_modes) keeps the earlier record's results under `earlier_run`."""
     print(f"{tag}: running ...", flush=True)
     failed = path.with_name(path.stem + ".failed.txt")
     try:
@@ -94,6 +113,8 @@ def _train(args, run: Run, run_dir: Path, path: Path, kept: Path | None, tag: st
     failed.unlink(missing_ok=True)
     cell = {"setting": run.setting, "method": run.method.name, "label": run.method.label}
     record = {**cell, "task": run.task, "seed": run.seed, "obs": run.obs, "noise": run.noise, **record}
+    if earlier is not None:
+        record["earlier_run"] = {k: earlier.get(k) for k in EARLIER_KEYS}
     write_json(path, record)
     if kept is not None:
         write_json(kept, record)

@@ -258,6 +258,32 @@ def test_campaign_keeps_records_and_continues_from_them(tmp_path, cache):
     assert f"noisy/{TASK}" in result and f"## {TASK}, noisy demos" in (records / "summary.md").read_text()
 
 
+def test_a_run_whose_policy_is_gone_is_trained_again_for_its_modes(tmp_path, cache):
+    """A committed record without per-mode results, on a machine without its run folder: --eval_modes alone
+    trains nothing (the policy is gone); with --rerun_for_modes the run is trained again, every mode is
+    evaluated, and the earlier result is kept in the record."""
+    from experiments import campaign
+    from experiments.common.modes import CQNAS_MODES
+
+    records = tmp_path / "records"
+    argv = ["--seeds", "1", "--tasks", TASK, "--noises", "noisy", "--methods", "cqnas_k4", "--offline_steps", "5",
+            "--online_steps", "10", "--eval_episodes", "1", "--records", str(records)]  # fmt: skip
+    passthrough = ["--pass", "--dataset_episodes", "3", "--cache", str(cache), *TINY_CQNAS, "--inprocess"]
+    campaign.main([*argv, "--out", str(tmp_path / "out1"), *passthrough])
+    path = next(records.glob("noisy/runs/*/cqnas_k4/*/seed0.json"))
+    before = json.loads(path.read_text())
+    shutil.rmtree(tmp_path / "out1")  # the policy folder is gone, the record stays
+    with nothing_runs():
+        campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough, "--eval_modes"])
+    assert "modes" not in json.loads(path.read_text())
+    campaign.main([*argv, "--out", str(tmp_path / "out3"), *passthrough, "--eval_modes", "--rerun_for_modes"])
+    after = json.loads(path.read_text())
+    assert set(after["modes"]) == set(CQNAS_MODES)
+    assert after["earlier_run"]["final_success"] == before["final_success"]
+    assert after["earlier_run"]["command"] == before["command"]
+    assert str(tmp_path / "out3") in after["policy_dir"]
+
+
 def test_compare_records_reads_record_folders(tmp_path, capsys):
     from cqnas_lerobot.stats import iqm
     from experiments import compare_records
