@@ -1,12 +1,12 @@
 """What a BC prior (IBRL-style: LeRobot's ACT proposes, the critic chooses) costs CQN-AS on this machine.
 
     python bench/bc_prior_speed.py             # the campaign's state setting (obs 39, D 4, K 4, h128, batch 64+64)
-    python bench/bc_prior_speed.py --repeats 5
+    python bench/bc_prior_speed.py --repeats 15
 
-Rows, each measured in the same run as the plain CQN-AS it is compared with (the CPU model changes between
-machines, so only the ratios carry over): one update (forward with the TD target, backward, AdamW) where
+Rows, each timed in blocks that alternate with the plain CQN-AS it is compared with (the CPU model changes
+between machines, so only the ratios carry over): one update (forward with the TD target, backward, AdamW) where
 the bootstrap also scores the stored BC proposal at s'; one acting step (select_action, one env) where ACT
-proposes and both sequences are scored; and proposing for stored frames (once per demo frame at load, once
+proposes and both sequences are scored (and ACT's chunk alone, the part of it that is ACT); and proposing for stored frames (once per demo frame at load, once
 per online frame when its episode is stored). ACT is the campaign's (dim 128, ff 512, 2 + 1 layers, chunk 16).
 """
 
@@ -89,11 +89,32 @@ def seconds(fn, repeats: int, warmup: int = 3) -> float:
     return float(np.median(times))
 
 
+def _step(p: CQNASPolicy, name: str, per: int):
+    """`per` updates (forward with the TD target, backward, AdamW) or acting steps of policy p."""
+    opt = torch.optim.AdamW(p.get_optim_params(), lr=5e-5)
+    b = batch(p, p.bc is not None)
+    obs = {bl.OBS_STATE: torch.randn(1, STATE_DIM)}
+    if p.bc is not None:
+        obs[raw_key(bl.OBS_STATE)] = obs[bl.OBS_STATE]
+
+    def step():
+        for _ in range(per):
+            if name.startswith("update"):
+                loss, _ = p.train()(b)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+            else:
+                p.eval().select_action(obs)
+
+    return step
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--repeats", type=int, default=3, help="timed blocks per row (the median is shown)")
+    parser.add_argument("--repeats", type=int, default=9, help="timed block pairs per row (medians shown)")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -102,34 +123,25 @@ def main(argv=None) -> None:
         plain, hybrid = policy(None), policy(write_act(Path(tmp) / "act"))
         rows = []
         for name, per in (("update (batch 64 + 64)", 20), ("acting step (1 env)", 100)):
-            times = []
-            for p in (plain, hybrid):
-                opt = torch.optim.AdamW(p.get_optim_params(), lr=5e-5)
-                b = batch(p, p.bc is not None)
-                obs = {bl.OBS_STATE: torch.randn(1, STATE_DIM)}
-                if p.bc is not None:
-                    obs[raw_key(bl.OBS_STATE)] = obs[bl.OBS_STATE]
-
-                def step(p=p, opt=opt, b=b, obs=obs, per=per, name=name):
-                    for _ in range(per):
-                        if name.startswith("update"):
-                            loss, _ = p.train()(b)
-                            opt.zero_grad()
-                            loss.backward()
-                            opt.step()
-                        else:
-                            p.eval().select_action(obs)
-
-                times.append(seconds(step, args.repeats) / per * 1e3)
-            rows.append((name, *times))
+            steps = [_step(p, name, per) for p in (plain, hybrid)]
+            for step in steps:  # warm-up
+                step()
+            # plain and hybrid blocks alternate, so a load change on a shared machine hits both alike;
+            # the ratio is the median of the per-pair ratios
+            pairs = [[seconds(step, 1, warmup=0) / per * 1e3 for step in steps] for _ in range(args.repeats)]
+            a, b = (float(np.median(col)) for col in zip(*pairs))
+            rows.append((name, a, b, float(np.median([h / q for q, h in pairs]))))
         frames = {bl.OBS_STATE: np.random.default_rng(0).normal(size=(2000, STATE_DIM)).astype(np.float32)}
         per_frame = seconds(lambda: hybrid.bc.raw_proposals(frames), args.repeats, warmup=1) / 2000 * 1e3
+        raw = {bl.OBS_STATE: torch.randn(1, STATE_DIM)}
+        act_chunk = seconds(lambda: hybrid.bc.prior.propose(raw), args.repeats * 100) * 1e3
     print(f"BC prior cost: {platform.processor() or platform.machine()}, torch {torch.__version__}, "
-          f"{args.threads} thread(s), median of {args.repeats}\n")  # fmt: skip
+          f"{args.threads} thread(s), median of {args.repeats} alternating pairs\n")  # fmt: skip
     print("| what | plain CQN-AS K=4 (ms) | + ACT prior (ms) | ratio |")
     print("| --- | --- | --- | --- |")
-    for name, a, b in rows:
-        print(f"| {name} | {a:.2f} | {b:.2f} | {b / a:.2f}x |")
+    for name, a, b, ratio in rows:
+        print(f"| {name} | {a:.2f} | {b:.2f} | {ratio:.2f}x |")
+    print(f"| ACT's chunk alone, per acting step (1 env) | - | {act_chunk:.2f} | - |")
     print(f"| ACT proposal per stored frame (batches of 512) | - | {per_frame:.3f} | - |")
 
 
