@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from cqnas_lerobot.batch_layout import BC_PROPOSAL
@@ -24,6 +25,7 @@ from bc_factory import make_act_folder  # noqa: E402
 REPO = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.timeout(1200)  # the suite's slowest test (training, export, a lerobot-eval subprocess)
 def test_act_prior_trains_exports_and_runs_under_lerobot_eval(reach_state_dataset, tmp_path):
     stats = json.loads((Path(reach_state_dataset.root) / "meta" / "stats.json").read_text())
     stats = {
