@@ -14,7 +14,7 @@ from experiments.common.cqnas import cqnas_args, train_cqnas
 from experiments.common.datasets import dataset_ref
 from experiments.common.files import write_json, write_text
 from experiments.common.launch import stop_on_sigterm
-from experiments.common.modes import evaluate_modes
+from experiments.common.modes import default_mode, evaluate_modes
 from experiments.common.spec import Run
 
 
@@ -40,7 +40,8 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
         if path.exists():
             record = json.loads(path.read_text())
             if _modes_owed(args, run, record):  # finished before --eval_modes: its policy is still on disk
-                record["modes"] = evaluate_modes(args, run, record, run_dir)
+                modes = evaluate_modes(args, run, record, run_dir)
+                record = _results_of_policy_on_disk(run, {**record, "modes": modes})
                 for where in filter(None, (path, kept)):
                     write_json(where, record)
                 print(f"{tag}: execution modes evaluated", flush=True)
@@ -90,6 +91,19 @@ def _rerun_owed(args, run: Run, record: dict) -> bool:
 
 
 EARLIER_KEYS = ("offline_success", "final_success", "final_successes", "wall_s", "command")
+
+
+def _results_of_policy_on_disk(run: Run, record: dict) -> dict:
+    """An ACT record whose policy folder holds another policy than the one it measured (trained again for a BC
+    prior's run, on a CPU where training came out differently) takes the results of the policy on disk, so
+    its modes and its results describe one policy; the earlier results are kept under `earlier_run`. ACT's
+    evaluation is deterministic, so its default mode equals its record exactly when the policy is the same."""
+    default = record["modes"].get(default_mode(run.method.kind))
+    if run.method.kind != "act" or default is None or default["successes"] == record.get("final_successes"):
+        return record
+    success = default["success"]
+    return {**record, "earlier_run": {k: record.get(k) for k in EARLIER_KEYS}, "offline_success": success,
+            "final_success": success, "final_successes": default["successes"]}  # fmt: skip
 
 
 def _default_train(run: Run):

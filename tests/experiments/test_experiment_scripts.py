@@ -258,6 +258,27 @@ def test_campaign_keeps_records_and_continues_from_them(tmp_path, cache):
     assert f"noisy/{TASK}" in result and f"## {TASK}, noisy demos" in (records / "summary.md").read_text()
 
 
+def test_an_act_record_takes_the_results_of_the_policy_on_its_disk(main_out, cache, tmp_path):
+    """An ACT record measured on another machine, whose policy folder now holds an ACT trained again here
+    (for a BC prior's run) that evaluates differently: filling in its modes also makes its results those of
+    the policy on disk, and keeps the earlier ones."""
+    act_path = next(main_out.glob("runs/state/act/*/seed0.json"))
+    here = json.loads(act_path.read_text())
+    here.pop("modes", None)
+    other = [not s for s in here["final_successes"]]  # what the other machine's ACT did
+    elsewhere = {**here, "final_successes": other, "final_success": float(np.mean(other))}
+    out = tmp_path / "out"
+    (out / act_path.relative_to(main_out)).parent.mkdir(parents=True)
+    (out / act_path.relative_to(main_out)).write_text(json.dumps(elsewhere))
+    main_comparison.main(
+        tiny(out, cache, "--pixel_tasks", "none", "--methods", "act", "--eval_modes", *HALF_UTD, *TINY_ACT)
+    )
+    record = json.loads((out / act_path.relative_to(main_out)).read_text())
+    assert record["final_successes"] == record["modes"]["ensemble16"]["successes"] == here["final_successes"]
+    assert record["offline_success"] == record["final_success"] == here["final_success"]
+    assert record["earlier_run"]["final_successes"] == other
+
+
 def test_a_run_whose_policy_is_gone_is_trained_again_for_its_modes(tmp_path, cache):
     """A committed record without per-mode results, on a machine without its run folder: --eval_modes alone
     trains nothing (the policy is gone); with --rerun_for_modes the run is trained again, every mode is
