@@ -86,12 +86,7 @@ def read_frames(
             f"({num_frames} frames): the dataset is incomplete; re-download or re-create it"
         )
 
-    actions = column(table, cfg.action_key, n).astype(np.float32, copy=False)
-    if actions.shape != (n, action_dim):
-        raise DatasetValidationError(
-            f"{repo}: '{cfg.action_key}' holds shape {actions.shape[1:]} but info.json declares ({action_dim},): the dataset is inconsistent"
-        )
-    check_finite(repo, cfg.action_key, actions, frame_ep)
+    actions = _vector_column(repo, table, cfg.action_key, action_dim, frame_ep)
     meta_stats = dict(meta.stats or {})
     if cfg.rescale_actions is not None:  # into the env's units: the actions and the stats that normalise them
         actions, meta_stats[cfg.action_key] = rescale_actions(
@@ -99,13 +94,21 @@ def read_frames(
         )
     states = None
     if cfg.state_key is not None:
-        states = column(table, cfg.state_key, n).astype(np.float32, copy=False)
-        if states.shape != (n, state_dim):
-            raise DatasetValidationError(
-                f"{repo}: '{cfg.state_key}' holds shape {states.shape[1:]} but info.json declares ({state_dim},): the dataset is inconsistent"
-            )
-        check_finite(repo, cfg.state_key, states, frame_ep)
+        states = _vector_column(repo, table, cfg.state_key, state_dim, frame_ep)
     return Frames(table, frame_ep, ep_ids, ep_first.astype(np.int64), ep_counts, actions, states, meta_stats)
+
+
+def _vector_column(repo: str, table, key: str, dim: int, frame_episode: np.ndarray) -> np.ndarray:
+    """A float vector column [N, dim] (float32), refused if its rows disagree with info.json's shape or hold
+    NaN / inf."""
+    n = table.num_rows
+    values = column(table, key, n).astype(np.float32, copy=False)
+    if values.shape != (n, dim):
+        raise DatasetValidationError(
+            f"{repo}: '{key}' holds shape {values.shape[1:]} but info.json declares ({dim},): the dataset is inconsistent"
+        )
+    check_finite(repo, key, values, frame_episode)
+    return values
 
 
 def decode_cameras(
