@@ -78,16 +78,27 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
 
 
 def _modes_owed(args, run: Run, record: dict) -> bool:
-    return (getattr(args, "eval_modes", False) and run.method.kind in ("cqnas", "act", "act_prior")
-            and "modes" not in record and Path(record.get("policy_dir") or "/nonexistent").is_dir())  # fmt: skip
+    return _modes_missing(args, run, record) and _policy_on_disk(record)
 
 
 def _rerun_owed(args, run: Run, record: dict) -> bool:
     """--rerun_for_modes: a finished run without per-mode results whose policy folder is gone (another
     machine, a fresh clone) is trained again, since a run is deterministic on one machine."""
-    return (getattr(args, "rerun_for_modes", False) and getattr(args, "eval_modes", False)
-            and run.method.kind in ("cqnas", "act", "act_prior") and "modes" not in record
-            and not Path(record.get("policy_dir") or "/nonexistent").is_dir())  # fmt: skip
+    return (
+        getattr(args, "rerun_for_modes", False)
+        and _modes_missing(args, run, record)
+        and not _policy_on_disk(record)
+    )
+
+
+def _modes_missing(args, run: Run, record: dict) -> bool:
+    """--eval_modes asks for per-mode results, the method has modes and the record has none yet."""
+    return (getattr(args, "eval_modes", False) and run.method.kind in ("cqnas", "act", "act_prior")
+            and "modes" not in record)  # fmt: skip
+
+
+def _policy_on_disk(record: dict) -> bool:
+    return Path(record.get("policy_dir") or "/nonexistent").is_dir()
 
 
 EARLIER_KEYS = ("offline_success", "final_success", "final_successes", "wall_s", "command")
