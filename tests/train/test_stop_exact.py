@@ -93,8 +93,9 @@ def run_cli(args: list[str]) -> subprocess.Popen:
 
 
 def test_ctrl_c_in_the_online_phase_with_async_envs_ends_with_the_resume_line(reach_state_dataset, tmp_path):
-    """Ctrl-C as a terminal sends it, to the process group (the async env workers too), mid online phase."""
-    out, online_steps = tmp_path / "run", 200
+    """Ctrl-C as a terminal sends it, to the process group (the async env workers too), mid online phase.
+    The online phase is long enough (~15 s idle) that a busy CI machine's scheduling cannot let it end first."""
+    out, online_steps = tmp_path / "run", 1000
     proc = run_cli(cli_args(reach_state_dataset, out, online_steps))
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
