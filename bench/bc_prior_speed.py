@@ -89,23 +89,30 @@ def seconds(fn, repeats: int, warmup: int = 3) -> float:
     return float(np.median(times))
 
 
-def _step(p: CQNASPolicy, name: str, per: int):
-    """`per` updates (forward with the TD target, backward, AdamW) or acting steps of policy p."""
+def update_steps(p: CQNASPolicy, per: int):
+    """`per` updates of policy p: forward with the TD target, backward, AdamW."""
     opt = torch.optim.AdamW(p.get_optim_params(), lr=5e-5)
     b = batch(p, p.bc is not None)
+
+    def step():
+        for _ in range(per):
+            loss, _ = p.train()(b)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+
+    return step
+
+
+def acting_steps(p: CQNASPolicy, per: int):
+    """`per` acting steps of policy p on one env's observation."""
     obs = {bl.OBS_STATE: torch.randn(1, STATE_DIM)}
     if p.bc is not None:
         obs[raw_key(bl.OBS_STATE)] = obs[bl.OBS_STATE]
 
     def step():
         for _ in range(per):
-            if name.startswith("update"):
-                loss, _ = p.train()(b)
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-            else:
-                p.eval().select_action(obs)
+            p.eval().select_action(obs)
 
     return step
 
@@ -122,8 +129,9 @@ def main(argv=None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         plain, hybrid = policy(None), policy(write_act(Path(tmp) / "act"))
         rows = []
-        for name, per in (("update (batch 64 + 64)", 20), ("acting step (1 env)", 100)):
-            steps = [_step(p, name, per) for p in (plain, hybrid)]
+        for name, make, per in (("update (batch 64 + 64)", update_steps, 20),
+                                ("acting step (1 env)", acting_steps, 100)):  # fmt: skip
+            steps = [make(p, per) for p in (plain, hybrid)]
             for step in steps:  # warm-up
                 step()
             # plain and hybrid blocks alternate, so a load change on a shared machine hits both alike;

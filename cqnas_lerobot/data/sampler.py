@@ -404,31 +404,3 @@ class EpisodeBuffer:
         self, batch_size: int, rng: np.random.Generator, demo_only: bool = False, sampling: str = "frames"
     ) -> dict[str, torch.Tensor]:
         return self.gather(self.sample_indices(batch_size, rng, demo_only, sampling))
-
-    def demo_sampler(self) -> DemoSampler:
-        return DemoSampler(self)
-
-
-class DemoSampler:
-    """View of an EpisodeBuffer that samples from its demo (successful) episodes only."""
-
-    def __init__(self, buffer: EpisodeBuffer):
-        self.buffer = buffer
-
-    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-        return self.buffer.sample(batch_size, rng, demo_only=True)
-
-    def __len__(self) -> int:
-        return len(self.buffer.demo_frames)
-
-
-def discounted_return(
-    rewards: np.ndarray | torch.Tensor, reward_is_pad: np.ndarray | torch.Tensor, gamma: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Reference n-step return over a window: sum_h gamma^h r_{t+h} over unpadded slots, and the number of
-    valid (unpadded) steps. rewards, reward_is_pad: [B, H]. For tests; the loss-side targets live in
-    cqnas_lerobot/policy/losses.py."""
-    r = np.asarray(rewards, dtype=np.float64)
-    valid = ~np.asarray(reward_is_pad, dtype=bool)
-    discounts = gamma ** np.arange(r.shape[-1])
-    return (r * valid * discounts).sum(-1), valid.sum(-1)

@@ -8,7 +8,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from cqnas_lerobot.batch_layout import action_delta_indices, observation_delta_indices, reward_delta_indices
 from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.data.loader import load_dataset
-from cqnas_lerobot.data.sampler import EpisodeBuffer, discounted_return
+from cqnas_lerobot.data.sampler import EpisodeBuffer
 
 CAM = "observation.images.wrist"
 
@@ -94,7 +94,7 @@ def test_demo_sampling_and_relabel():
         for e in eps
     ]
     demo_eps = {i for i, e in zip(ids, eps, strict=True) if e["demo"]}
-    batch = buf.demo_sampler().sample(512, rng)
+    batch = buf.sample(512, rng, demo_only=True)
     assert batch["demo"].all() and set(batch["episode_index"].tolist()) == demo_eps
     assert (~buf.sample(512, rng)["demo"]).any()
     buf.set_demo(ids[0])  # an online success relabelled as a demo
@@ -129,14 +129,6 @@ def test_state_only_buffer_and_errors():
     }
     np.testing.assert_array_equal(batch["observation.state"][:, :, 0].numpy(), [[0, 0, 1], [1, 2, 2]])
     np.testing.assert_array_equal(batch["observation.state_is_pad"].numpy(), [[1, 0, 0], [0, 0, 1]])
-
-
-def test_discounted_return():
-    r = np.array([[1.0, 1.0, 1.0], [0.0, 1.0, 5.0]])
-    pad = np.array([[False, False, False], [False, False, True]])
-    ret, n = discounted_return(r, pad, 0.5)
-    np.testing.assert_allclose(ret, [1.75, 0.5])
-    np.testing.assert_array_equal(n, [3, 2])
 
 
 @pytest.mark.parametrize("fixture", ["wrist_video_dataset", "reward_dataset"])
