@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import shlex
 import shutil
@@ -20,7 +21,7 @@ import submitit
 from filelock import Timeout
 
 from experiments.common.launch import stop_on_sigterm
-from experiments.common.runs import _lock, execute, run_paths
+from experiments.common.runs import _lock, execute, run_paths, work_owed
 from experiments.common.spec import ROOT, Run
 
 
@@ -132,8 +133,10 @@ def _record(args, run: Run) -> Path | None:
 
 
 def _state(args, run: Run) -> str:
-    """done (a record), busy (its lock is held: another launch trains it) or todo."""
-    if _record(args, run) is not None:
+    """done (a record with nothing owed on it), busy (its lock is held: another launch trains it) or todo
+    (no record, or one whose --eval_modes / --rerun_for_modes work is owed: the job does it as execute would)."""
+    record = _record(args, run)
+    if record is not None and not work_owed(args, run, json.loads(record.read_text())):
         return "done"
     lock = _lock(run_paths(args.out, run)[1])
     try:
@@ -150,7 +153,7 @@ def _finished(job, args, run: Run) -> bool:
         error = job.exception()
     except Exception as err:  # no result at all (killed, cancelled, node lost)
         error = err
-    if _record(args, run) is not None:
+    if _state(args, run) == "done":  # a record, and no modes still owed on it (a rerun that failed)
         print(f"{_tag(run)}: job {job.job_id} done, record written", flush=True)
         return True
     failed = run_paths(args.out, run)[0].with_suffix(".failed.txt")

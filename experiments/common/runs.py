@@ -77,6 +77,12 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
     return results
 
 
+def work_owed(args, run: Run, record: dict) -> bool:
+    """A finished record that a launch still has work on: its execution modes (policy on disk) or, with
+    --rerun_for_modes, the run trained again for them (policy gone)."""
+    return _modes_owed(args, run, record) or _rerun_owed(args, run, record)
+
+
 def _modes_owed(args, run: Run, record: dict) -> bool:
     return _modes_missing(args, run, record) and _policy_on_disk(record)
 

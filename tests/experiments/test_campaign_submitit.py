@@ -46,6 +46,10 @@ def test_campaign_through_submitit_local_executor(tmp_path, monkeypatch, capsys)
     # a fresh --out (a fresh clone): the records count as done
     campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough])
     assert "0 runs to submit, 2 done, 0 run elsewhere" in capsys.readouterr().out
+    # --eval_modes on records without per-mode results whose policies are on disk: owed, so submitted
+    with pytest.raises(AssertionError, match="a job was submitted"):
+        campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough, "--eval_modes"])
+    assert "2 runs to submit, 0 done" in capsys.readouterr().out
     # a run without a record whose lock another launch holds is left to it
     _, (run,) = campaign.main_comparison.plan(
         ["--seeds", "1", "--tasks", TASK, "--pixel_tasks", "none", "--methods", "cqn"]
