@@ -132,11 +132,16 @@ def _record(args, run: Run) -> Path | None:
     return next((p for p in (path, kept) if p is not None and p.exists()), None)
 
 
-def _state(args, run: Run) -> str:
-    """done (a record with nothing owed on it), busy (its lock is held: another launch trains it) or todo
-    (no record, or one whose --eval_modes / --rerun_for_modes work is owed: the job does it as execute would)."""
+def _done(args, run: Run) -> bool:
+    """A record with nothing owed on it (a record whose --eval_modes / --rerun_for_modes work is owed is not
+    done: a job does that work as execute would)."""
     record = _record(args, run)
-    if record is not None and not work_owed(args, run, json.loads(record.read_text())):
+    return record is not None and not work_owed(args, run, json.loads(record.read_text()))
+
+
+def _state(args, run: Run) -> str:
+    """done (_done), busy (its lock is held: another launch trains it) or todo."""
+    if _done(args, run):
         return "done"
     lock = _lock(run_paths(args.out, run)[1])
     try:
@@ -153,7 +158,7 @@ def _finished(job, args, run: Run) -> bool:
         error = job.exception()
     except Exception as err:  # no result at all (killed, cancelled, node lost)
         error = err
-    if _state(args, run) == "done":  # a record, and no modes still owed on it (a rerun that failed)
+    if _done(args, run):  # not a rerun that failed and left the earlier record behind
         print(f"{_tag(run)}: job {job.job_id} done, record written", flush=True)
         return True
     failed = run_paths(args.out, run)[0].with_suffix(".failed.txt")
