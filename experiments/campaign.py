@@ -152,25 +152,29 @@ def _curve_points(record: dict) -> list[tuple[int, float]]:
 def best_modes(records: list[dict], task: str) -> dict[str, tuple[str, list[str]]]:
     """{method: (its best mode, its modes)} over the runs with per-mode evaluations: the mode with the highest
     mean success over the seeds (chosen per method and cell, not per seed, so it is not tuned per run)."""
+    from experiments.common.modes import modes_of
+
     out = {}
-    for method in dict.fromkeys(r["method"] for r in records if r["task"] == task and r.get("modes")):
-        runs = [r for r in records if r["method"] == method and r["task"] == task and r.get("modes")]
-        modes = list(runs[0]["modes"])
-        means = {m: np.mean([r["modes"][m]["success"] for r in runs if m in r["modes"]]) for m in modes}
+    for method in dict.fromkeys(r["method"] for r in records if r["task"] == task and modes_of(r)):
+        runs = [modes_of(r) for r in records if r["method"] == method and r["task"] == task and modes_of(r)]
+        modes = list(runs[0])
+        means = {m: np.mean([r[m]["success"] for r in runs if m in r]) for m in modes}
         out[method] = (max(modes, key=lambda m: means[m]), modes)
     return out
 
 
 def _mode_scores(records: list[dict], method: str, task: str, mode: str) -> np.ndarray:
-    runs = [r for r in records if r["method"] == method and r["task"] == task and r.get("modes")]
-    return np.array([r["modes"][mode]["success"] for r in runs])
+    from experiments.common.modes import modes_of
+
+    runs = [modes_of(r) for r in records if r["method"] == method and r["task"] == task and modes_of(r)]
+    return np.array([r[mode]["success"] for r in runs])
 
 
 def modes_tables(records: list[dict], task: str) -> list[str]:
     """Markdown: each method's final policy in each of its execution modes (mean over seeds), and the headline
     comparisons in the default modes and with each method at its best mode (the runs with modes only)."""
     from cqnas_lerobot.stats import iqm_difference_ci
-    from experiments.common.modes import default_mode
+    from experiments.common.modes import default_mode_of
 
     best = best_modes(records, task)
     if not best:
@@ -184,13 +188,16 @@ def modes_tables(records: list[dict], task: str) -> list[str]:
         lines.append(
             f"| {_label(records, method)} | {len(_mode_scores(records, method, task, mode))} | {per} | {mode} |"
         )
+    lines += ["", "K=1 methods (CQN, CQN-AS K=1) run the same actions in every mode: their final evaluation is "
+              "their one mode, first_action."]  # fmt: skip
+    pairs = [(a, b) for a, b in COMPARISONS if a in best and b in best]
+    if not pairs:
+        return lines
     lines += ["", "| method | vs | runs | IQM difference, default modes [95% CI] | each at its best mode [95% CI] |",
               "| --- | --- | --- | --- | --- |"]  # fmt: skip
-    kinds = {r["method"]: "act" if r["method"] == "act" else "cqnas" for r in records}
-    for a, b in COMPARISONS:
-        if a not in best or b not in best:
-            continue
-        d0 = iqm_difference_ci(*(_mode_scores(records, m, task, default_mode(kinds[m])) for m in (a, b)))
+    defaults = {r["method"]: default_mode_of(r) for r in records if r["task"] == task}
+    for a, b in pairs:
+        d0 = iqm_difference_ci(*(_mode_scores(records, m, task, defaults[m]) for m in (a, b)))
         d1 = iqm_difference_ci(*(_mode_scores(records, m, task, best[m][0]) for m in (a, b)))
         n = (len(_mode_scores(records, a, task, best[a][0])), len(_mode_scores(records, b, task, best[b][0])))
         lines.append(f"| {_label(records, a)} | {_label(records, b)} | {n[0]} + {n[1]} | {d0[0]:+.2f} [{d0[1]:+.2f}, "

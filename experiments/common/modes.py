@@ -39,6 +39,24 @@ def default_mode(method_kind: str) -> str:
     return DEFAULT_MODE.get(method_kind, "te_m0.01")
 
 
+def modes_of(record: dict) -> dict:
+    """A record's per-mode results. With one action per sequence (K=1: CQN, the K=1 ablation) every mode runs
+    the same actions, so the run's final evaluation is its one mode, first_action."""
+    if record.get("modes"):
+        return record["modes"]
+    if record.get("K") == 1 and record.get("final_successes") is not None:
+        return {"first_action": {"success": record["final_success"], "successes": record["final_successes"]}}
+    return {}
+
+
+def default_mode_of(record: dict) -> str:
+    """The mode the run was trained and evaluated in (a K=1 run's only mode)."""
+    modes = modes_of(record)
+    if len(modes) == 1:
+        return next(iter(modes))
+    return default_mode("act" if record["method"] == "act" else "cqnas")
+
+
 def evaluate_modes(args, run: Run, record: dict, run_dir: Path) -> dict:
     """{mode: {"success", "successes"}} of the run's final policy, on its evaluation seeds and episode count."""
     if run.method.kind == "act":

@@ -19,7 +19,7 @@ from experiments.common import cluster, run_paths  # noqa: E402
 @pytest.mark.timeout(1800)  # each job process imports the whole stack: 6-19 min on the loaded 2 cores
 def test_campaign_through_submitit_local_executor(tmp_path, monkeypatch, capsys):
     records = tmp_path / "records"
-    argv = ["--seeds", "1", "--tasks", TASK, "--noises", "noisy", "--methods", "cqn", "cqnas_k1",
+    argv = ["--seeds", "1", "--tasks", TASK, "--noises", "noisy", "--methods", "cqn", "cqnas_k4",
             "--offline_steps", "5", "--online_steps", "10", "--eval_freq", "5", "--eval_episodes", "1",
             "--records", str(records), "--launcher", "submitit", "--submitit_executor", "local",
             "--max_parallel", "2", "--slurm_time_min", "10"]  # fmt: skip
@@ -28,7 +28,7 @@ def test_campaign_through_submitit_local_executor(tmp_path, monkeypatch, capsys)
                    "--inprocess"]  # fmt: skip
     result = campaign.main([*argv, "--out", str(tmp_path / "out1"), *passthrough])
     kept = sorted(records.glob(f"noisy/runs/state/*/{TASK}/seed0.json"))
-    assert [p.parts[-3] for p in kept] == ["cqn", "cqnas_k1"]
+    assert [p.parts[-3] for p in kept] == ["cqn", "cqnas_k4"]
     for path in kept:
         record = json.loads(path.read_text())
         online = [e["env_step"] for e in record["curve"] if e["phase"] == "online"]
@@ -46,10 +46,11 @@ def test_campaign_through_submitit_local_executor(tmp_path, monkeypatch, capsys)
     # a fresh --out (a fresh clone): the records count as done
     campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough])
     assert "0 runs to submit, 2 done, 0 run elsewhere" in capsys.readouterr().out
-    # --eval_modes on records without per-mode results whose policies are on disk: owed, so submitted
+    # --eval_modes on records without per-mode results whose policies are on disk: K=4's are owed, so
+    # submitted; CQN (one action per sequence) has one mode, its final evaluation
     with pytest.raises(AssertionError, match="a job was submitted"):
         campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough, "--eval_modes"])
-    assert "2 runs to submit, 0 done" in capsys.readouterr().out
+    assert "1 runs to submit, 1 done" in capsys.readouterr().out
     # a run without a record whose lock another launch holds is left to it
     _, (run,) = campaign.main_comparison.plan(
         ["--seeds", "1", "--tasks", TASK, "--pixel_tasks", "none", "--methods", "cqn"]

@@ -192,6 +192,22 @@ def test_select_action_modes_and_exploration(execution):
     assert policy._history == {}
 
 
+def test_with_one_action_per_sequence_every_execution_mode_runs_the_same_actions():
+    """Why a K=1 run (CQN, the K=1 ablation) is evaluated once: its final evaluation is every mode's."""
+    frames = [{bl.OBS_STATE: torch.randn(3, 4), CAM: torch.rand(3, 3, 16, 16)} for _ in range(6)]
+
+    def rollout(k, execution, m=0.01):  # the same weights and the same random tie-breaks in every mode
+        torch.manual_seed(0)
+        config = make_config(action_sequence=k, execution=execution, temporal_ensemble_m=m)
+        policy = CQNASPolicy(config).eval()
+        return torch.stack([policy.select_action(f) for f in frames])
+
+    first = rollout(1, "first_action")
+    for execution, m in [("temporal_ensemble", 0.01), ("temporal_ensemble", 1.0), ("open_loop", 0.01)]:
+        assert torch.equal(rollout(1, execution, m), first), execution
+    assert not torch.equal(rollout(4, "open_loop"), rollout(4, "temporal_ensemble"))  # with K=4 they differ
+
+
 def test_reset_envs_restarts_only_the_finished_env():
     cfg = make_config(execution="open_loop", frame_stack=2)
     policy = CQNASPolicy(cfg).eval()
