@@ -22,6 +22,7 @@ from cqnas_lerobot.policy.configuration_cqnas import CQNASConfig
 from cqnas_lerobot.policy.dataset_labels import DatasetLabeller
 from cqnas_lerobot.policy.folder_files import check_policy_folder
 from cqnas_lerobot.policy.networks import ConvEncoder, Critic, random_shift
+from cqnas_lerobot.policy.open_loop import OpenLoopExecutor
 from cqnas_lerobot.policy.processor_cqnas import widen_action_stats
 from cqnas_lerobot.policy.sequence_value import (
     choose_proposal,
@@ -31,7 +32,7 @@ from cqnas_lerobot.policy.sequence_value import (
 )
 from cqnas_lerobot.policy.temporal_ensemble import TemporalEnsembler
 
-ACTING_STATE = ("_history", "_new_episode", "_chunk", "_chunk_step", "_ensembler")
+ACTING_STATE = ("_history", "_new_episode", "_open_loop", "_ensembler")
 
 
 class CQNASPolicy(PreTrainedPolicy):
@@ -128,8 +129,7 @@ class CQNASPolicy(PreTrainedPolicy):
     def reset(self) -> None:
         self._history: dict[str, deque] = {}
         self._new_episode: Tensor | None = None  # [B] envs whose next frame starts an episode
-        self._chunk: Tensor | None = None  # open-loop: the plan [B, K, D] and the step each env is at
-        self._chunk_step: Tensor | None = None
+        self._open_loop = OpenLoopExecutor(self.config.action_sequence)
         self._ensembler = TemporalEnsembler(self.config.temporal_ensemble_m, self.config.action_sequence)
 
     def acting_state(self) -> dict:
@@ -265,29 +265,13 @@ class CQNASPolicy(PreTrainedPolicy):
         explore = self._explore if explore is None else explore
         plan = lambda: self._plan(stacked, batch, explore)  # noqa: E731
         if cfg.execution == "open_loop":
-            action = self._open_loop_step(stacked, new_episode, plan)
+            action = self._open_loop.action(plan, len(next(iter(stacked.values()))), new_episode)
         elif cfg.execution == "first_action":
             action = plan()[:, 0]
         else:
             action = self._ensembler.update(plan())
         if explore and self.bc is None:  # with a prior the noise went on the critic's candidate
             action = (action + cfg.exploration_std * torch.randn_like(action)).clamp(-1.0, 1.0)
-        return action
-
-    def _open_loop_step(self, stacked: dict[str, Tensor], new_episode: Tensor | None, plan) -> Tensor:
-        """Run each env's K planned actions, then re-plan (every env on its own clock)."""
-        k = self.config.action_sequence
-        if self._chunk is None or self._chunk.shape[0] != len(next(iter(stacked.values()))):
-            self._chunk = plan()
-            self._chunk_step = torch.zeros(len(self._chunk), dtype=torch.long, device=self._chunk.device)
-        replan = self._chunk_step >= k
-        if new_episode is not None:
-            replan |= new_episode.to(replan.device)
-        if replan.any():
-            self._chunk = torch.where(replan[:, None, None], plan(), self._chunk)
-            self._chunk_step = torch.where(replan, 0, self._chunk_step)
-        action = self._chunk[torch.arange(len(self._chunk)), self._chunk_step]
-        self._chunk_step = self._chunk_step + 1
         return action
 
     def _plan(self, stacked: dict[str, Tensor], batch: dict[str, Tensor], explore: bool) -> Tensor:

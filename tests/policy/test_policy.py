@@ -221,7 +221,7 @@ def test_reset_envs_restarts_only_the_finished_env():
     assert torch.equal(new, second[bl.OBS_STATE])
     assert torch.equal(old[1], second[bl.OBS_STATE][1])  # the reset env sees only its new episode
     assert torch.equal(old[[0, 2]], first[bl.OBS_STATE][[0, 2]])  # the others keep their history
-    assert policy._chunk_step.tolist() == [3, 1, 3]  # the reset env re-planned, the others run their plan
+    assert policy._open_loop.step.tolist() == [3, 1, 3]  # the reset env re-planned, the others run their plan
 
 
 def test_save_load_identical_actions_and_strict_keys(tmp_path):
