@@ -9,10 +9,11 @@ Runs every (noise, task, method, seed) cell of experiments/main_comparison.py at
 evaluation every EVAL_FREQ env steps (so each run is a learning curve), and keeps every finished run's small
 JSON record under --records (default results/campaign/<noise>/, committed): a run whose record exists is not
 run again, so the campaign continues on a fresh clone, on another machine, where the last launch stopped.
-Then per (task, noise): IQM final success with 95% stratified bootstrap CIs, the IQM differences CQN-AS - ACT,
-CQN-AS - CQN and CQN-AS - its K=1 ablation with CIs and the probability of improvement (rliable), learning
-curves with 95% bands, performance profiles, and wall-clock per run; written to <records>/../summary.md and
-plots.
+Each final policy is also evaluated in every execution mode it has (experiments/common/modes.py;
+--no_eval_modes skips it). Then per (task, noise): IQM final success with 95% stratified bootstrap CIs, the IQM
+differences CQN-AS - ACT, CQN-AS - CQN and CQN-AS - its K=1 ablation with CIs and the probability of
+improvement (rliable), at the default and at each method's best execution mode, learning curves with 95%
+bands, performance profiles, and wall-clock per run; written to <records>/summary.md and plots.
 """
 
 from __future__ import annotations
@@ -58,6 +59,9 @@ def parse(argv):
     p.add_argument("--out", type=Path, default=common.ROOT / "outputs/experiments/campaign")
     p.add_argument("--records", type=Path, default=common.ROOT / "results/campaign")
     p.add_argument("--report_only", action="store_true", help="summarise the records, run nothing")
+    p.add_argument("--no_eval_modes", dest="eval_modes", action="store_false",
+                   help="skip evaluating each final policy in every execution mode (by default into its record, "
+                   "so that summary.md compares each method at its best mode too)")  # fmt: skip
     cluster.add_args(p)  # --launcher=submitit: one Slurm (or local) job per run
     p.add_argument("--pass", dest="passthrough", nargs=argparse.REMAINDER, default=[],
                    help="the rest goes to main_comparison.py (e.g. --set ..., --act_set ..., --inprocess)")  # fmt: skip
@@ -75,7 +79,8 @@ def main(argv: list[str] | None = None) -> dict:
             "--methods", *args.methods, "--offline_steps", str(args.offline_steps),
             "--online_steps", str(args.online_steps), "--eval_freq", str(args.eval_freq),
             "--eval_episodes", str(args.eval_episodes), "--out", str(args.out / noise),
-            "--records", str(args.records / noise), *args.passthrough,
+            "--records", str(args.records / noise), *(["--eval_modes"] if args.eval_modes else []),
+            *args.passthrough,
         ]  # fmt: skip
         if args.launcher == "local":
             main_comparison.main(cell_argv)

@@ -7,7 +7,8 @@ Every run is the campaign's recipe and budget (experiments/campaign.py: 300 offl
 steps at utd 0.5, 20 held-out evaluation episodes every 1k steps, 5 seeds); a group with fewer than SEEDS
 records says how many it has. Per group: IQM final success [95% stratified bootstrap CI]; per comparison: the
 IQM difference [95% CI] and the probability of improvement (rliable, cqnas_lerobot.stats). The runs themselves:
-experiments/campaign.py (`--noises clean`, `--eval_modes`) and experiments/backups.py (results/campaign/README.md).
+experiments/campaign.py (`--noises clean`; every execution mode by default) and experiments/backups.py
+(results/campaign/README.md).
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ def test_campaign_through_submitit_local_executor(tmp_path, monkeypatch, capsys)
     # --inprocess: the tools run inside each job's process (no second interpreter start-up per run)
     passthrough = ["--pass", "--dataset_episodes", "3", "--cache", str(tmp_path / "datasets"), *TINY_CQNAS,
                    "--inprocess"]  # fmt: skip
-    result = campaign.main([*argv, "--out", str(tmp_path / "out1"), *passthrough])
+    result = campaign.main([*argv, "--out", str(tmp_path / "out1"), "--no_eval_modes", *passthrough])
     kept = sorted(records.glob(f"noisy/runs/state/*/{TASK}/seed0.json"))
     assert [p.parts[-3] for p in kept] == ["cqn", "cqnas_k4"]
     for path in kept:
@@ -44,12 +44,12 @@ def test_campaign_through_submitit_local_executor(tmp_path, monkeypatch, capsys)
 
     monkeypatch.setattr(cluster.submitit, "AutoExecutor", refuse)
     # a fresh --out (a fresh clone): the records count as done
-    campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough])
+    campaign.main([*argv, "--out", str(tmp_path / "out2"), "--no_eval_modes", *passthrough])
     assert "0 runs to submit, 2 done, 0 run elsewhere" in capsys.readouterr().out
-    # --eval_modes on records without per-mode results whose policies are on disk: K=4's are owed, so
-    # submitted; CQN (one action per sequence) has one mode, its final evaluation
+    # with execution modes (the default) on records without per-mode results whose policies are on disk:
+    # K=4's are owed, so submitted; CQN (one action per sequence) has one mode, its final evaluation
     with pytest.raises(AssertionError, match="a job was submitted"):
-        campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough, "--eval_modes"])
+        campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough])
     assert "1 runs to submit, 1 done" in capsys.readouterr().out
     # a run without a record whose lock another launch holds is left to it
     _, (run,) = campaign.main_comparison.plan(
@@ -57,7 +57,7 @@ def test_campaign_through_submitit_local_executor(tmp_path, monkeypatch, capsys)
     )
     run_paths(records / "noisy", run)[0].unlink()
     with cluster._lock(run_paths(tmp_path / "out2" / "noisy", run)[1]):  # campaign.py's --out per noise
-        campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough])
+        campaign.main([*argv, "--out", str(tmp_path / "out2"), "--no_eval_modes", *passthrough])
     assert "0 runs to submit, 1 done, 1 run elsewhere" in capsys.readouterr().out
 
 

@@ -234,6 +234,7 @@ def test_campaign_keeps_records_and_continues_from_them(tmp_path, cache):
     """Records survive the run folder (a fresh clone has results/ only): a second invocation with an empty
     --out trains nothing, and the report has the comparisons, curves and profiles."""
     from experiments import campaign
+    from experiments.common.modes import CQNAS_MODES
 
     records = tmp_path / "records"
     argv = ["--seeds", "1", "--tasks", TASK, "--noises", "noisy", "--methods", "cqnas_k4", "cqn", "cqnas_k1",
@@ -243,6 +244,8 @@ def test_campaign_keeps_records_and_continues_from_them(tmp_path, cache):
     result = campaign.main([*argv, "--out", str(tmp_path / "out1"), *passthrough])
     kept = sorted(records.glob("noisy/runs/*/*/*/seed0.json"))
     assert len(kept) == 3
+    modes = {p.parts[-3]: set(json.loads(p.read_text()).get("modes", {})) for p in kept}
+    assert modes == {"cqn": set(), "cqnas_k1": set(), "cqnas_k4": set(CQNAS_MODES)}  # K=1: its one evaluation
     curve = json.loads(kept[0].read_text())["curve"]
     assert [e["env_step"] for e in curve if e["phase"] == "online"] == [5, 10]  # a learning curve
     comps = result[f"noisy/{TASK}"]["comparisons"]  # against the CQN baseline and the K=1 ablation
@@ -290,7 +293,8 @@ def test_a_run_whose_policy_is_gone_is_trained_again_for_its_modes(tmp_path, cac
     argv = ["--seeds", "1", "--tasks", TASK, "--noises", "noisy", "--methods", "cqnas_k4", "--offline_steps", "5",
             "--online_steps", "10", "--eval_episodes", "1", "--records", str(records)]  # fmt: skip
     passthrough = ["--pass", "--dataset_episodes", "3", "--cache", str(cache), *TINY_CQNAS, "--inprocess"]
-    campaign.main([*argv, "--out", str(tmp_path / "out1"), *passthrough])
+    # a record from before execution modes
+    campaign.main([*argv, "--out", str(tmp_path / "out1"), "--no_eval_modes", *passthrough])
     path = next(records.glob("noisy/runs/*/cqnas_k4/*/seed0.json"))
     before = json.loads(path.read_text())
     shutil.rmtree(tmp_path / "out1")  # the policy folder is gone, the record stays
