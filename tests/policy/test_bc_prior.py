@@ -193,3 +193,28 @@ def test_choice_against_brute_force(preference):
     expected = [p + preference > o for o, p in zip(own.tolist(), proposal.tolist())]
     assert taken.tolist() == expected
     assert (not any(taken[:5].tolist())) if preference == 0 else all(taken[:5].tolist())
+
+
+def test_hybrid_pulled_by_hub_id_brings_its_bc_policy(act_dir, stats, tmp_path, monkeypatch):
+    """from_pretrained("<user>/<repo>") of a hybrid saved with bc_policy/ inside: its config, weights and BC
+    policy all come through the hub client (here from its offline cache, in the hub's own layout)."""
+    import numpy as np
+    from huggingface_hub import constants
+    from huggingface_hub.errors import LocalEntryNotFoundError
+
+    from cqnas_lerobot.policy.bc_prior import BC_FOLDER
+
+    policy = prior_policy(act_dir, stats)
+    repo, commit = tmp_path / "hub" / "models--me--hybrid", "0123456789abcdef0123456789abcdef01234567"
+    policy.save_pretrained(repo / "snapshots" / commit)
+    (repo / "refs").mkdir()
+    (repo / "refs" / "main").write_text(commit)
+    monkeypatch.setattr(constants, "HF_HUB_OFFLINE", True)  # never the network: the cache or an error
+    pulled = CQNASPolicy.from_pretrained("me/hybrid", cache_dir=tmp_path / "hub")
+    assert pulled.config.bc_policy_path == str(repo / "snapshots" / commit / BC_FOLDER)
+    for key, value in policy.state_dict().items():
+        assert torch.equal(pulled.state_dict()[key], value), key
+    frames = {bl.OBS_STATE: np.random.default_rng(0).normal(size=(5, STATE_DIM)).astype(np.float32)}
+    torch.testing.assert_close(pulled.bc.raw_proposals(frames), policy.bc.raw_proposals(frames))
+    with pytest.raises(LocalEntryNotFoundError):  # a repo not in the cache: the hub client's error
+        CQNASPolicy.from_pretrained("me/other", cache_dir=tmp_path / "hub")
