@@ -193,8 +193,9 @@ def modes_tables(records: list[dict], task: str) -> list[str]:
         lines.append(
             f"| {_label(records, method)} | {len(_mode_scores(records, method, task, mode))} | {per} | {mode} |"
         )
-    lines += ["", "K=1 methods (CQN, CQN-AS K=1) run the same actions in every mode: their final evaluation is "
-              "their one mode, first_action."]  # fmt: skip
+    if any(len(modes) == 1 for _, modes in best.values()):
+        lines += ["", "K=1 methods (CQN, CQN-AS K=1) run the same actions in every mode: their final evaluation "
+                  "is their one mode, first_action."]  # fmt: skip
     pairs = [(a, b) for a, b in COMPARISONS if a in best and b in best]
     if not pairs:
         return lines

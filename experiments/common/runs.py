@@ -100,7 +100,7 @@ def _rerun_owed(args, run: Run, record: dict) -> bool:
 def _modes_missing(args, run: Run, record: dict) -> bool:
     """--eval_modes asks for per-mode results, the method has several modes and the record has none yet.
     With one action per sequence (CQN, K=1) every mode runs the same actions: the final evaluation is its
-    only mode (modes.only_mode)."""
+    only mode (modes.modes_of)."""
     return (getattr(args, "eval_modes", False) and run.method.kind in ("cqnas", "act", "act_prior")
             and run.method.overrides.get("policy.action_sequence") != 1 and "modes" not in record)  # fmt: skip
 
