@@ -6,6 +6,7 @@ online episodes it solved, wall-clock, the exact command).
 
     runs = load_records("results/campaign")     # one row per run
     curves = record_curves(runs)                # one row per (run, evaluation)
+    modes = record_modes(runs)                  # one row per (run, execution mode)
 """
 
 from __future__ import annotations
@@ -25,8 +26,9 @@ def load_records(root: str | Path) -> pd.DataFrame:
     rows = []
     for path in sorted(Path(root).glob("*/runs/*/*/*/seed*.json")):
         record = json.loads(path.read_text())
-        rows.append({**{k: record.get(k) for k in COLUMNS}, "curve": record.get("curve") or [], "path": path})
-    runs = pd.DataFrame(rows, columns=[*COLUMNS, "curve", "path"])
+        rows.append({**{k: record.get(k) for k in COLUMNS}, "curve": record.get("curve") or [],
+                     "modes": record.get("modes") or {}, "path": path})  # fmt: skip
+    runs = pd.DataFrame(rows, columns=[*COLUMNS, "curve", "modes", "path"])
     episodes = pd.to_numeric(runs["online_episodes"], errors="coerce")
     runs["online_solved"] = pd.to_numeric(runs["online_successes"], errors="coerce") / episodes.where(
         episodes > 0
@@ -51,6 +53,25 @@ def record_curves(runs: pd.DataFrame) -> pd.DataFrame:
         for e in offline_end_then_online(r.curve)
     ]
     return pd.DataFrame(rows, columns=["noise", "task", "label", "seed", "phase", "env_step", "success"])
+
+
+def record_modes(runs: pd.DataFrame) -> pd.DataFrame:
+    """Each run's final policy in every execution mode it was evaluated in (campaign.py, on the run's own
+    held-out start states), one row per (run, mode); runs without per-mode results are left out (a K=1 run's
+    modes all run the same actions: its final_success is every mode's)."""
+    rows = [
+        {
+            "noise": r.noise,
+            "task": r.task,
+            "label": r.label,
+            "seed": r.seed,
+            "mode": mode,
+            "success": m["success"],
+        }
+        for r in runs.itertuples()
+        for mode, m in r.modes.items()
+    ]
+    return pd.DataFrame(rows, columns=["noise", "task", "label", "seed", "mode", "success"])
 
 
 def offline_end_then_online(curve: list[dict]) -> list[dict]:

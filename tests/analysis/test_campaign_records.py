@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 
-from cqnas_lerobot.analysis.campaign_records import load_records, record_curves
+from cqnas_lerobot.analysis.campaign_records import load_records, record_curves, record_modes
 
 
 def _write(root, noise, method, seed, **record):
@@ -20,7 +20,13 @@ def test_records_become_one_row_per_run_and_one_per_evaluation(tmp_path):
     longer = [{"phase": "offline", "update": 2, "env_step": 0, "success_rate": 0.9}, *curve]
     _write(tmp_path, "noisy", "cqnas_k4", 1, label="CQN-AS K=4", final_success=0.5, online_episodes=4,
            online_successes=3, curve=longer)  # fmt: skip
-    _write(tmp_path, "noisy", "act", 0, label="ACT", final_success=0.75, env_steps=0)  # offline only
+    modes = {
+        "ensemble16": {"success": 0.75, "successes": []},
+        "open_loop4": {"success": 0.8, "successes": []},
+    }
+    _write(
+        tmp_path, "noisy", "act", 0, label="ACT", final_success=0.75, env_steps=0, modes=modes
+    )  # offline only
     _write(tmp_path, "very_noisy", "cqnas_k4", 0, label="CQN-AS K=4", final_success=0.0, online_episodes=0,
            online_successes=0, curve=curve[:1])  # fmt: skip
     (tmp_path / "summary.json").write_text("{}")  # the report, not a run
@@ -36,3 +42,5 @@ def test_records_become_one_row_per_run_and_one_per_evaluation(tmp_path):
     assert list(zip(curves.label, curves.env_step, curves.success)) == [
         ("CQN-AS K=4", 0, 0.25), ("CQN-AS K=4", 10, 0.5), ("CQN-AS K=4", 0, 0.25)]  # fmt: skip
     assert "ACT" not in set(curves.label)  # offline only: plotted as its level
+    assert list(zip(*(record_modes(runs)[c] for c in ("label", "mode", "success")))) == [
+        ("ACT", "ensemble16", 0.75), ("ACT", "open_loop4", 0.8)]  # fmt: skip
