@@ -45,11 +45,17 @@ def _diff(a: np.ndarray, b: np.ndarray) -> str:
     return f"{d[0]:+.2f} [{d[1]:+.2f}, {d[2]:+.2f}], P {p[0]:.2f}"
 
 
-def _group_row(name: str, scores: np.ndarray, reference: np.ndarray | None) -> str:
-    """| name | seeds | IQM [CI] | this - reference (None: this is the reference) |"""
+def _group_row(name: str, scores: np.ndarray, reference: np.ndarray | str | None) -> str:
+    """| name | seeds | IQM [CI] | this - reference (None: this is the reference; a str: that comparison) |"""
     n = f"{len(scores)}" + ("" if len(scores) >= SEEDS else f" of {SEEDS}")
     iqm = _fmt(stratified_bootstrap_ci(scores)) if len(scores) else "not run"
-    vs = "reference" if reference is None else _diff(scores, reference)
+    vs = (
+        "reference"
+        if reference is None
+        else reference
+        if isinstance(reference, str)
+        else _diff(scores, reference)
+    )
     return f"| {name} | {n} | {iqm} | {vs} |"
 
 
@@ -101,10 +107,8 @@ def _cell_section(title: str, root: Path, noises: list[str], task: str) -> list[
         by = {m: np.array([r["final_success"] for r in records(root / f"campaign/{noise}/runs/state/{m}/{task}")])
               for m in NOISE_METHODS}  # fmt: skip
         for method, label in NOISE_METHODS.items():
-            row = _group_row(f"{noise} | {label}", by[method], None)
-            if method != "cqnas_k4":  # the column is K=4 - this
-                row = row.removesuffix("reference |") + f"{_diff(by['cqnas_k4'], by[method])} |"
-            lines.append(row)
+            vs = None if method == "cqnas_k4" else _diff(by["cqnas_k4"], by[method])  # the column: K=4 - this
+            lines.append(_group_row(f"{noise} | {label}", by[method], vs))
     return lines + [""]
 
 
