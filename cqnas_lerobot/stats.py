@@ -3,7 +3,8 @@ differences, probability of improvement and performance profiles.
 
 Scores here are [tasks, seeds] (or [seeds] for one task), as the experiment scripts collect them; rliable
 wants [runs, tasks], so every function transposes. The bootstrap resamples seeds with replacement within each
-task (stratified) and reports the percentile interval; two methods are resampled independently.
+task (stratified) and reports the percentile interval; two methods are resampled independently, two
+measurements of the same runs (e.g. one policy in two execution modes) jointly.
 """
 
 from __future__ import annotations
@@ -73,6 +74,23 @@ def iqm_difference_ci(
         {"a-b": pair}, lambda x, y: np.array([metrics.aggregate_iqm(x) - metrics.aggregate_iqm(y)]),
         n_boot, 0.95, seed,
     )  # fmt: skip
+
+
+def paired_iqm_difference_ci(
+    scores_a, scores_b, n_boot: int | None = None, seed: int = 0
+) -> tuple[float, float, float]:
+    """IQM(a) - IQM(b) with a 95% CI, where a[t, i] and b[t, i] measure the same run (the same policy in two
+    execution modes): each resample draws one set of runs per task for both, so what the runs share cancels."""
+    a, b = _runs_by_tasks(scores_a), _runs_by_tasks(scores_b)
+    if a.shape != b.shape:
+        raise ValueError(f"paired scores need the same runs: shapes {a.shape} and {b.shape}")
+    with _seeded_global_rng(seed):
+        bootstrap = rly.StratifiedBootstrap(a, b, random_state=np.random.RandomState(seed))
+        (low,), (high,) = bootstrap.conf_int(
+            lambda x, y: np.array([metrics.aggregate_iqm(x) - metrics.aggregate_iqm(y)]),
+            reps=n_boot or N_BOOT, size=0.95, method="percentile",
+        )  # fmt: skip
+    return float(metrics.aggregate_iqm(a) - metrics.aggregate_iqm(b)), float(low), float(high)
 
 
 def probability_of_improvement_ci(scores_a, scores_b, n_boot: int | None = None, seed: int = 0):

@@ -6,7 +6,8 @@ trained here): TD backups, execution modes, demo noise, and the drawer-open cell
 Every run is the campaign's recipe and budget (experiments/campaign.py: 300 offline updates + 10k online env
 steps at utd 0.5, 20 held-out evaluation episodes every 1k steps, 5 seeds); a group with fewer than SEEDS
 records says how many it has. Per group: IQM final success [95% stratified bootstrap CI]; per comparison: the
-IQM difference [95% CI] and the probability of improvement (rliable, cqnas_lerobot.stats). The runs themselves:
+IQM difference [95% CI] and the probability of improvement (rliable, cqnas_lerobot.stats); two execution modes
+of the same runs: the paired IQM difference and how many runs each mode won. The runs themselves:
 experiments/campaign.py (`--noises clean`; every execution mode by default) and experiments/backups.py
 (results/campaign/README.md).
 """
@@ -19,7 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from cqnas_lerobot.stats import iqm_difference_ci, probability_of_improvement_ci, stratified_bootstrap_ci
+from cqnas_lerobot.stats import (
+    iqm_difference_ci,
+    paired_iqm_difference_ci,
+    probability_of_improvement_ci,
+    stratified_bootstrap_ci,
+)
 from experiments.common import ROOT, write_text
 from experiments.common.modes import ACT_MODES, CQNAS_MODES, default_mode, modes_of
 
@@ -43,6 +49,12 @@ def _diff(a: np.ndarray, b: np.ndarray) -> str:
         return "-"
     d, p = iqm_difference_ci(a, b), probability_of_improvement_ci(a, b)
     return f"{d[0]:+.2f} [{d[1]:+.2f}, {d[2]:+.2f}], P {p[0]:.2f}"
+
+
+def _paired_diff(a: np.ndarray, b: np.ndarray) -> str:
+    """Two modes of the same policies: resampled together, so the seed-to-seed spread they share cancels."""
+    d = paired_iqm_difference_ci(a, b)
+    return f"{d[0]:+.2f} [{d[1]:+.2f}, {d[2]:+.2f}], higher in {(a > b).sum()} / lower in {(a < b).sum()}"
 
 
 def _group_row(name: str, scores: np.ndarray, reference: np.ndarray | str | None) -> str:
@@ -81,7 +93,7 @@ def modes_section(root: Path) -> list[str]:
              "(temporal ensemble m = 0.01; ACT: its 16-step ensemble).", ""]  # fmt: skip
     for noise in ("noisy", "very_noisy"):
         for task in CLAIM_TASKS:
-            lines += [f"{task}, {noise}:", "", "| method | mode | seeds | IQM final success [95% CI] | this - trained mode [95% CI], P |",
+            lines += [f"{task}, {noise}:", "", "| method | mode | seeds | IQM final success [95% CI] | this - trained mode [95% CI, paired], runs |",
                       "| --- | --- | --- | --- | --- |"]  # fmt: skip
             for method, label in MODE_METHODS.items():
                 runs = [modes_of(r) for r in records(root / f"campaign/{noise}/runs/state/{method}/{task}")]
@@ -93,9 +105,8 @@ def modes_section(root: Path) -> list[str]:
                 trained = np.array([m[default_mode(method)]["success"] for m in runs])
                 for mode in modes:
                     s = np.array([m[mode]["success"] for m in runs])
-                    lines.append(
-                        _group_row(f"{label} | {mode}", s, None if mode == default_mode(method) else trained)
-                    )
+                    vs = None if mode == default_mode(method) else _paired_diff(s, trained)
+                    lines.append(_group_row(f"{label} | {mode}", s, vs))
             lines.append("")
     return lines
 
