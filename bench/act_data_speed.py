@@ -13,20 +13,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import torch
+from lerobot.datasets.dataset_reader import DatasetReader
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from lerobot.datasets.dataset_reader import DatasetReader  # noqa: E402
-from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
-
-import experiments.lerobot_memory_columns as plugin  # noqa: E402
-from experiments.common import ROOT, launch  # noqa: E402
+import experiments.lerobot_memory_columns as plugin
+from experiments.common import ROOT, launch
 
 
 def read_batch(root: Path, chunk: int, indices: list[int], query) -> tuple[float, list[dict]]:

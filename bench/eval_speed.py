@@ -17,15 +17,12 @@ weights do not change the cost; its episodes are still a real policy's, so the c
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from experiments.common import ROOT, evaluate_exported, launch  # noqa: E402
+from experiments.common import ROOT, evaluate_exported, launch
 
 
 def small_policy(workdir: Path, task: str) -> Path:

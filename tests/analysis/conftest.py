@@ -1,14 +1,10 @@
 """The analysis tests' fixtures: a small saved CQN-AS policy (analysis_factory.py), and the inputs of the
 notebook test (a tiny generated dataset per preset and a tiny cqnas-train run)."""
 
-import sys
 from pathlib import Path
 
 import pytest
 from analysis_factory import save_policy
-
-# tests/data/dataset_factory.py (LeRobot-written datasets): its folder is not a package
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "data"))
 
 
 @pytest.fixture(scope="session")

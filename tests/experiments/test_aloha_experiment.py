@@ -3,13 +3,8 @@ episodes, a few updates): the online run, the offline-only control at equal upda
 lerobot-eval, and lerobot-eval --env.type=aloha (gym-aloha as LeRobot ships it) on the online export."""
 
 import json
-import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))  # the repository's experiments package (not tests/experiments)
-
-from experiments import aloha_transfer_cube  # noqa: E402
+from experiments import aloha_transfer_cube
 
 
 def test_aloha_transfer_cube_tiny(tmp_path):

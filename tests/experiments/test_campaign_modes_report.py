@@ -1,16 +1,11 @@
 """summary.md's execution-mode tables from run records: each method at its default and at its best mode (the
 best chosen per method over the seeds), CQN's one mode read from its final evaluation."""
 
-import sys
-from pathlib import Path
-
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository's experiments package
-
-from cqnas_lerobot.stats import iqm  # noqa: E402
-from experiments import campaign  # noqa: E402
-from experiments.common.modes import ACT_MODES, CQNAS_MODES  # noqa: E402
+from cqnas_lerobot.stats import iqm
+from experiments import campaign
+from experiments.common.modes import ACT_MODES, CQNAS_MODES
 
 TASK = "push-v3"
 

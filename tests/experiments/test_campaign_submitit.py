@@ -2,18 +2,12 @@
 two tiny runs as two jobs, their records gathered and reported, and a second launch that submits nothing."""
 
 import json
-import sys
-from pathlib import Path
 
 import pytest
+from test_experiment_scripts import TASK, TINY_CQNAS
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))  # the repository's experiments package (not tests/experiments)
-
-from test_experiment_scripts import TASK, TINY_CQNAS  # noqa: E402
-
-from experiments import campaign  # noqa: E402
-from experiments.common import cluster, run_paths  # noqa: E402
+from experiments import campaign
+from experiments.common import cluster, run_paths
 
 
 @pytest.mark.timeout(1800)  # each job process imports the whole stack: 6-19 min on the loaded 2 cores

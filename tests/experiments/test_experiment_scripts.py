@@ -4,17 +4,13 @@ dataset, 5 offline updates, 10 online steps, one 20-step evaluation episode, tin
 
 import json
 import shutil
-import sys
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))  # the repository's experiments package (not tests/experiments)
-
-from experiments import backups, common, compute, execution_modes, main_comparison, noise_sweep  # noqa: E402
+from experiments import backups, common, compute, execution_modes, main_comparison, noise_sweep
 
 TASK = "push-v3"
 TINY_CQNAS = ["--set", "policy.hidden_dim=32", "--set", "batch_size=16", "--set", "env.episode_length=20",

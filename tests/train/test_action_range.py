@@ -4,11 +4,11 @@ against Meta-World's [-1, 1] box before any update, naming both ranges and the f
 `--dataset.rescale_actions=[-1,1]` it trains in the env's units; lerobot-train, with no env, warns."""
 
 import logging
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from dataset_factory import scaled_copy, write_dataset
 from lerobot.configs import FeatureType, PolicyFeature
 
 from cqnas_lerobot.action_range import ActionRangeError
@@ -18,9 +18,6 @@ from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
 from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy
 from cqnas_lerobot.train.cli import Trainer, train
 from cqnas_lerobot.train.config import CQNASTrainConfig
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "data"))  # dataset_factory (not a package)
-from dataset_factory import scaled_copy, write_dataset  # noqa: E402
 
 TINY_POLICY = dict(
     frame_stack=1, action_sequence=2, hidden_dim=32, feature_dim=16, device="cpu", push_to_hub=False

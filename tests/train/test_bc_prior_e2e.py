@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from bc_factory import make_act_folder
 
 from cqnas_lerobot.batch_layout import BC_PROPOSAL
 from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
@@ -17,10 +18,6 @@ from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy
 from cqnas_lerobot.policy.bc_prior import BC_FOLDER
 from cqnas_lerobot.train.config import CQNASTrainConfig
 from cqnas_lerobot.train.trainer import Trainer
-
-# tests/policy/bc_factory.py (a LeRobot ACT folder): its folder is not a package
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "policy"))
-from bc_factory import make_act_folder  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import draccus
 import numpy as np
 import pytest
+from dataset_factory import write_dataset
 from lerobot.envs.configs import AlohaEnv, MetaworldEnv
 
 import cqnas_lerobot.policy  # noqa: F401 - registers --policy.type=cqnas
@@ -23,9 +24,6 @@ from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
 from cqnas_lerobot.policy import CQNASConfig
 from cqnas_lerobot.train.cli import Trainer
 from cqnas_lerobot.train.config import CQNASTrainConfig
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "data"))
-from dataset_factory import write_dataset  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 TINY_POLICY = dict(frame_stack=1, action_sequence=2, hidden_dim=32, feature_dim=16, image_size=32,

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from dataset_factory import write_dataset
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.configs.policies import PreTrainedConfig
 
@@ -20,10 +21,6 @@ from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy
 from cqnas_lerobot.train.cli import Trainer, train
 from cqnas_lerobot.train.config import CQNASTrainConfig
 from cqnas_lerobot.train.preflight import FeatureMismatchError
-
-# tests/data/dataset_factory.py (LeRobot-written datasets): its folder is not a package
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "data"))
-from dataset_factory import write_dataset  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 TINY_POLICY = dict(

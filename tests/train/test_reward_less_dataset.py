@@ -7,15 +7,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from dataset_factory import write_dataset
 
 from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.data.loader import DatasetValidationError
 from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy
 from cqnas_lerobot.train.cli import train
 from cqnas_lerobot.train.config import CQNASTrainConfig
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "data"))  # dataset_factory (not a package)
-from dataset_factory import write_dataset  # noqa: E402
 
 OWN = dict(camera="front", image_hw=(64, 64), state_dim=7, action_dim=5, action_range=(-3.0, 3.0))
 TINY = dict(frame_stack=2, action_sequence=3, hidden_dim=32, feature_dim=16, device="cpu", push_to_hub=False)

@@ -10,15 +10,13 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from dataset_factory import write_dataset
 from lerobot.configs import FeatureType, PolicyFeature
 
 from cqnas_lerobot.data.dataset_config import DatasetConfig
 from cqnas_lerobot.data.loader import DatasetValidationError, load_dataset
 from cqnas_lerobot.policy import CQNASConfig, CQNASPolicy
 from cqnas_lerobot.train import cli, cli_args
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "data"))  # dataset_factory (not a package)
-from dataset_factory import write_dataset  # noqa: E402
 
 TINY = dict(frame_stack=1, action_sequence=2, hidden_dim=32, feature_dim=16, device="cpu", push_to_hub=False)
 FEATURES = dict(
