@@ -27,6 +27,8 @@ from cqnas_lerobot import batch_layout as bl
 
 BC_FOLDER = "bc_policy"  # the BC policy's folder inside an exported CQN-AS policy
 RAW_PREFIX = "observation.bc_raw."
+# Policies whose model reads observations as [B, n_obs_steps, ...] (ACT reads [B, ...]); n_obs_steps is 1 here
+WITH_OBS_STEPS_AXIS = {"diffusion"}
 
 
 def raw_key(key: str) -> str:
@@ -165,7 +167,10 @@ class BCPrior:
         batch = {bc_key: raw[data_key] for bc_key, data_key in self.input_map.items()}
         n = len(next(iter(batch.values())))
         batch["task"] = [""] * n  # language-conditioned policies read it; ACT / Diffusion ignore it
-        chunk = self.policy.predict_action_chunk(self.preprocessor(batch))  # [B, C, D] normalised
+        batch = self.preprocessor(batch)
+        if self.policy.config.type in WITH_OBS_STEPS_AXIS:
+            batch = {k: v[:, None] if k.startswith("observation.") else v for k, v in batch.items()}
+        chunk = self.policy.predict_action_chunk(batch)  # [B, C, D] normalised
         return self.postprocessor(chunk).to(next(iter(raw.values())).device).float()
 
     def save(self, folder: Path) -> None:

@@ -3,7 +3,8 @@ BC policy's when acting and in the TD target, the mapping into the critic's acti
 
 import pytest
 import torch
-from bc_factory import make_act_folder, vector_stats
+from bc_factory import make_act_folder, make_diffusion_folder, vector_stats
+from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
 from policy_factory import make_batch, make_config
 
 from cqnas_lerobot import batch_layout as bl
@@ -218,3 +219,35 @@ def test_hybrid_pulled_by_hub_id_brings_its_bc_policy(act_dir, stats, tmp_path, 
     torch.testing.assert_close(pulled.bc.raw_proposals(frames), policy.bc.raw_proposals(frames))
     with pytest.raises(LocalEntryNotFoundError):  # a repo not in the cache: the hub client's error
         CQNASPolicy.from_pretrained("me/other", cache_dir=tmp_path / "hub")
+
+
+def test_diffusion_policy_proposes_as_lerobot_samples_it(stats, tmp_path):
+    """A LeRobot Diffusion Policy as the prior: its proposal is the first K steps of the chunk LeRobot's own
+    predict_action_chunk samples from the same noise (one observation frame, the time axis its model wants),
+    in the critic's space; the export carries it in bc_policy/ and the reloaded hybrid proposes the same."""
+    folder = make_diffusion_folder(tmp_path / "diffusion", STATE_DIM, ACTION_DIM, stats, n_action_steps=4)
+    policy = prior_policy(folder, stats)  # K = 3 of its 4-step chunk
+    assert policy.bc.prior.chunk_size == 4
+    state = torch.randn(5, STATE_DIM)
+    torch.manual_seed(7)
+    proposal = policy.bc.proposal({raw_key(bl.OBS_STATE): state})
+    diffusion = DiffusionPolicy.from_pretrained(folder).eval()
+    lerobot_pre = policy.bc.prior.preprocessor
+    batch = lerobot_pre({bl.OBS_STATE: state, "observation.environment_state": state, "task": [""] * 5})
+    batch = {k: v[:, None] for k, v in batch.items() if k.startswith("observation.")}  # [B, n_obs_steps=1, D]
+    torch.manual_seed(7)
+    with torch.no_grad():
+        chunk = policy.bc.prior.postprocessor(diffusion.predict_action_chunk(batch))
+    assert proposal.shape == (5, 3, ACTION_DIM)
+    torch.testing.assert_close(proposal, policy.bc.to_critic(chunk))
+
+    policy.save_pretrained(tmp_path / "export")
+    again = CQNASPolicy.from_pretrained(tmp_path / "export")
+    torch.manual_seed(7)
+    torch.testing.assert_close(again.bc.proposal({raw_key(bl.OBS_STATE): state}), proposal)
+
+
+def test_diffusion_policy_stacking_observations_is_refused(stats, tmp_path):
+    folder = make_diffusion_folder(tmp_path / "diffusion2", STATE_DIM, ACTION_DIM, stats, n_obs_steps=2)
+    with pytest.raises(ValueError, match=r"stacks n_obs_steps=2 observations; .*--policy.n_obs_steps=1"):
+        prior_policy(folder, stats)

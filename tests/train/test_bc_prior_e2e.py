@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from bc_factory import make_act_folder
+from bc_factory import make_act_folder, make_diffusion_folder
 
 from cqnas_lerobot.batch_layout import BC_PROPOSAL
 from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
@@ -80,9 +80,14 @@ def test_act_prior_trains_exports_and_runs_under_lerobot_eval(reach_state_datase
     assert info["overall"]["n_episodes"] == 1
 
 
-def test_lerobot_train_offline_with_act_prior(reach_state_dataset, tmp_path):
-    """lerobot-train --policy.type=cqnas --policy.bc_policy_path=<ACT>: the offline phase with the prior (its
-    proposals at o_{t+H} made per batch); the checkpoint carries the ACT."""
+@pytest.mark.parametrize(
+    "make_bc",
+    [lambda *a: make_act_folder(*a, chunk=8), lambda *a: make_diffusion_folder(*a, n_action_steps=4)],
+    ids=["act", "diffusion"],
+)
+def test_lerobot_train_offline_with_bc_prior(reach_state_dataset, tmp_path, make_bc):
+    """lerobot-train --policy.type=cqnas --policy.bc_policy_path=<ACT or Diffusion Policy>: the offline phase with
+    the prior (its proposals at o_{t+H} made per batch); the checkpoint carries the BC policy."""
     from lerobot.scripts import lerobot_train
 
     stats = json.loads((Path(reach_state_dataset.root) / "meta" / "stats.json").read_text())
@@ -90,13 +95,13 @@ def test_lerobot_train_offline_with_act_prior(reach_state_dataset, tmp_path):
         k: {s: np.asarray(v, np.float32) for s, v in stats[k].items()}
         for k in ("action", "observation.state")
     }
-    act = make_act_folder(tmp_path / "act", 39, 4, stats, chunk=8)
+    bc = make_bc(tmp_path / "bc", 39, 4, stats)
     out = tmp_path / "lt"
     args = [
         "lerobot-train", "--policy.type=cqnas", f"--dataset.repo_id={reach_state_dataset.repo_id}",
         f"--dataset.root={reach_state_dataset.root}", "--policy.device=cpu", "--policy.push_to_hub=false",
         "--policy.frame_stack=1", "--policy.action_sequence=4", "--policy.hidden_dim=32",
-        f"--policy.bc_policy_path={act}", "--policy.bc_input_aliases=[observation.environment_state=observation.state]",
+        f"--policy.bc_policy_path={bc}", "--policy.bc_input_aliases=[observation.environment_state=observation.state]",
         "--steps=3", "--batch_size=4", "--num_workers=0", "--save_freq=3", "--log_freq=1", f"--output_dir={out}",
     ]  # fmt: skip
     saved, sys.argv = sys.argv, args
@@ -106,4 +111,5 @@ def test_lerobot_train_offline_with_act_prior(reach_state_dataset, tmp_path):
         sys.argv = saved
     folder = out / "checkpoints" / "last" / "pretrained_model"
     assert (folder / BC_FOLDER / "model.safetensors").is_file()
-    assert CQNASPolicy.from_pretrained(folder).bc is not None
+    loaded = CQNASPolicy.from_pretrained(folder)
+    assert loaded.bc.prior.policy.config.type == json.loads((bc / "config.json").read_text())["type"]
