@@ -87,7 +87,7 @@ def train_act(args, run: Run, run_dir: Path) -> dict:
     policy_dir = last / "pretrained_model"
     inproc = args.inprocess
     eval_wall = None
-    reached = _checkpoint_step(last)
+    reached = checkpoint_step(last)
     walls = run_dir / "train_wall_s.txt"  # one line per launch: the run's cost over all of them
     if reached is None or reached < steps:
         if reached is not None and (last / "training_state").is_dir():  # interrupted: lerobot-train --resume
@@ -163,7 +163,7 @@ def train_option(args, run: Run, key: str):
     return cfg
 
 
-def _checkpoint_step(last: Path) -> int | None:
+def checkpoint_step(last: Path) -> int | None:
     """The update lerobot-train's last checkpoint was saved at (checkpoints/last -> 005300), None if none."""
     return int(last.resolve().name) if last.exists() else None
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from filelock import FileLock, Timeout
 
-from experiments.common.act import train_act
+from experiments.common.act import checkpoint_step, train_act
 from experiments.common.bc_prior import train_with_act_prior
 from experiments.common.cqnas import cqnas_args, train_cqnas
 from experiments.common.datasets import dataset_ref
@@ -106,7 +106,12 @@ def _modes_missing(args, run: Run, record: dict) -> bool:
 
 
 def _policy_on_disk(record: dict) -> bool:
-    return Path(record.get("policy_dir") or "/nonexistent").is_dir()
+    """The policy the record measured is still on disk. A lerobot-train checkpoint counts only at the record's
+    last update: a training stopped part-way leaves checkpoints/last at an earlier one (train_act resumes it)."""
+    folder = Path(record.get("policy_dir") or "/nonexistent")
+    if folder.parent.name == "last" and checkpoint_step(folder.parent) != record.get("updates"):
+        return False
+    return folder.is_dir()
 
 
 EARLIER_KEYS = ("offline_success", "final_success", "final_successes", "wall_s", "command")

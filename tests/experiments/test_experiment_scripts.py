@@ -305,6 +305,30 @@ def test_a_run_whose_policy_is_gone_is_trained_again_for_its_modes(tmp_path, cac
     assert str(tmp_path / "out3") in after["policy_dir"]
 
 
+def test_an_act_training_stopped_part_way_owes_a_rerun_not_modes(tmp_path):
+    """A record whose ACT folder holds the checkpoint of a retraining stopped part-way (checkpoints/last ->
+    001000 of its 5300 updates) is not the policy it measured: --rerun_for_modes trains it on (train_act
+    resumes from that checkpoint) instead of evaluating that checkpoint's modes as the run's."""
+    from argparse import Namespace
+
+    from experiments.common import runs
+    from experiments.common.spec import Method, Run
+
+    checkpoints = tmp_path / "train" / "checkpoints"
+    (checkpoints / "001000" / "pretrained_model").mkdir(parents=True)
+    (checkpoints / "last").symlink_to("001000")
+    record = {"updates": 5300, "policy_dir": str(checkpoints / "last" / "pretrained_model")}
+    run = Run("state", Method("act", "ACT", kind="act"), TASK, 0)
+    args = Namespace(eval_modes=True, rerun_for_modes=True)
+    assert not runs._modes_owed(args, run, record) and runs._rerun_owed(args, run, record)
+    (checkpoints / "005300" / "pretrained_model").mkdir(parents=True)
+    (checkpoints / "last").unlink()
+    (checkpoints / "last").symlink_to(
+        "005300"
+    )  # the finished training: its modes are evaluated, nothing rerun
+    assert runs._modes_owed(args, run, record) and not runs._rerun_owed(args, run, record)
+
+
 def test_compare_records_reads_record_folders(tmp_path, capsys):
     from cqnas_lerobot.stats import iqm
     from experiments import compare_records
