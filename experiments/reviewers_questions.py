@@ -57,18 +57,11 @@ def _paired_diff(a: np.ndarray, b: np.ndarray) -> str:
     return f"{d[0]:+.2f} [{d[1]:+.2f}, {d[2]:+.2f}], higher in {(a > b).sum()} / lower in {(a < b).sum()}"
 
 
-def _group_row(name: str, scores: np.ndarray, reference: np.ndarray | str | None) -> str:
-    """| name | seeds | IQM [CI] | this - reference (None: this is the reference; a str: that comparison) |"""
+def _group_row(name: str, scores: np.ndarray, vs: str | None) -> str:
+    """| name | seeds | IQM [CI] | vs: its comparison (_diff, _paired_diff; None: this row is the reference) |"""
     n = f"{len(scores)}" + ("" if len(scores) >= SEEDS else f" of {SEEDS}")
     iqm = _fmt(stratified_bootstrap_ci(scores)) if len(scores) else "not run"
-    vs = (
-        "reference"
-        if reference is None
-        else reference
-        if isinstance(reference, str)
-        else _diff(scores, reference)
-    )
-    return f"| {name} | {n} | {iqm} | {vs} |"
+    return f"| {name} | {n} | {iqm} | {vs or 'reference'} |"
 
 
 def backups_section(root: Path) -> list[str]:
@@ -83,7 +76,10 @@ def backups_section(root: Path) -> list[str]:
         reference = scores["3-step (the recipe; the campaign's K=4)"]
         lines += [f"{task}:", "", "| backup | seeds | IQM final success [95% CI] | this - 3-step [95% CI], P(this > 3-step) |",
                   "| --- | --- | --- | --- |"]  # fmt: skip
-        lines += [_group_row(k, s, None if s is reference else reference) for k, s in scores.items()] + [""]
+        lines += [
+            _group_row(k, s, None if s is reference else _diff(s, reference)) for k, s in scores.items()
+        ]
+        lines.append("")
     return lines
 
 
