@@ -26,11 +26,12 @@ from cqnas_lerobot.stats import (
     probability_of_improvement_ci,
     stratified_bootstrap_ci,
 )
+from experiments import campaign
 from experiments.common import ROOT, write_text
 from experiments.common.modes import ACT_MODES, CQNAS_MODES, default_mode, modes_of
 
-SEEDS = 5
-CLAIM_TASKS = ["push-v3", "pick-place-v3"]
+SEEDS = campaign.SEEDS  # a group short of these says so
+CLAIM_TASKS = campaign.TASKS  # the claim's cells
 NOISE_AXIS = ["clean", "noisy", "very_noisy"]  # push-v3: the same three methods at each level
 NOISE_METHODS = {"cqnas_k4": "CQN-AS K=4", "cqn": "CQN", "act": "ACT (BC, LeRobot)"}
 MODE_METHODS = {"cqnas_k4": "CQN-AS K=4", "cqnas_k16": "CQN-AS K=16", "act": "ACT (BC, LeRobot)"}
@@ -45,8 +46,12 @@ def _fmt(ci) -> str:
 
 
 def _diff(a: np.ndarray, b: np.ndarray) -> str:
+    """Two groups of runs compared only at SEEDS + SEEDS: a group short of its seeds (e.g. drawer-open's ACT,
+    1 of 5) is shown with its own IQM, not set against a full one."""
     if not (len(a) and len(b)):
         return "-"
+    if min(len(a), len(b)) < SEEDS:
+        return f"not compared: {len(a)} + {len(b)} seeds (needs {SEEDS} + {SEEDS})"
     d, p = iqm_difference_ci(a, b), probability_of_improvement_ci(a, b)
     return f"{d[0]:+.2f} [{d[1]:+.2f}, {d[2]:+.2f}], P {p[0]:.2f}"
 

@@ -54,7 +54,8 @@ def test_each_method_at_its_default_and_at_its_best_mode():
 
 def test_reviewers_questions_report_reads_the_record_folders(tmp_path):
     """experiments/reviewers_questions.py: each question's groups from their record folders, the 3-step cell
-    read from the campaign's K=4 records, and a group short of 5 seeds (or not run) said as such."""
+    read from the campaign's K=4 records, a group short of 5 seeds (or not run) said as such and compared only at
+    5 + 5."""
     from experiments import reviewers_questions
     from experiments.common import write_json
 
@@ -64,16 +65,20 @@ def test_reviewers_questions_report_reads_the_record_folders(tmp_path):
     for seed, s in enumerate(three):
         write_json(tmp_path / f"campaign/noisy/runs/state/cqnas_k4/{TASK}/seed{seed}.json",
                    _record("cqnas_k4", seed, 4, s))  # fmt: skip
+    chunked = rng.integers(8, 16, 5) / 20
     for seed, s in enumerate(one):
         write_json(tmp_path / f"campaign_backups/runs/K=4/one_step/{TASK}/seed{seed}.json",
                    _record("one_step", seed, 4, s))  # fmt: skip
+    for seed, s in enumerate(chunked):
+        write_json(tmp_path / f"campaign_backups/runs/K=4/chunked/{TASK}/seed{seed}.json",
+                   _record("chunked", seed, 4, s))  # fmt: skip
     out = tmp_path / "reviewers.md"
     reviewers_questions.main(["--results", str(tmp_path), "--out", str(out)])
     text = out.read_text()
     push_backups = text.split(f"{TASK}:")[1].split("pick-place-v3:")[0]
     cells = {row.split("|")[1].strip(): [c.strip() for c in row.split("|")[2:-1]]
              for row in push_backups.splitlines() if row.startswith("| ")}  # fmt: skip
-    assert cells["one-step"][0] == "3 of 5"
-    assert cells["one-step"][2].startswith(f"{iqm(one) - iqm(three):+.2f} [")
+    assert cells["one-step"][0::2] == ["3 of 5", "not compared: 3 + 5 seeds (needs 5 + 5)"]
+    assert cells["chunked (the sum over the K=4 steps)"][2].startswith(f"{iqm(chunked) - iqm(three):+.2f} [")
     assert cells["3-step (the recipe; the campaign's K=4)"][0::2] == ["5", "reference"]
     assert "| clean | CQN | 0 of 5 | not run | - |" in text
