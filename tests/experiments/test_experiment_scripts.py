@@ -252,9 +252,13 @@ def test_campaign_keeps_records_and_continues_from_them(tmp_path, cache):
     with nothing_runs():
         campaign.main([*argv, "--out", str(tmp_path / "out2"), *passthrough])
     assert len(sorted((tmp_path / "out2").glob("noisy/runs/*/*/*/seed0.json"))) == 3
-    # a launch for another noise keeps this noise's tables in the summary (a one-cell launch rewrites it)
+    # a launch for another noise keeps this noise's tables in the summary (a one-cell launch rewrites it), and
+    # a level outside the campaign's NOISES that has records (`--noises clean`) keeps its tables too
+    shutil.copytree(records / "noisy", records / "clean")
     result = campaign.main(["--report_only", "--noises", "very_noisy", "--records", str(records)])
-    assert f"noisy/{TASK}" in result and f"## {TASK}, noisy demos" in (records / "summary.md").read_text()
+    summary = (records / "summary.md").read_text()
+    assert f"noisy/{TASK}" in result and f"## {TASK}, noisy demos" in summary
+    assert f"clean/{TASK}" in result and f"## {TASK}, clean demos" in summary
 
 
 def test_an_act_record_takes_the_results_of_the_policy_on_its_disk(main_out, cache, tmp_path):
