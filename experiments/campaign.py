@@ -89,12 +89,13 @@ def main(argv: list[str] | None = None) -> dict:
     if plans:  # waits for the jobs: the report below reads their records
         cluster.launch(args, plans)
     # the summary covers every committed record, not only this launch's noises (a one-cell launch must not
-    # drop the other noise's tables from summary.md): the campaign's noises, then any other level on disk
+    # drop the other noise's tables from summary.md): the campaign's noises, then any other level on disk (this
+    # launch's among them, its records now written)
     on_disk = sorted(p.parent.name for p in args.records.glob("*/runs"))
     records = {
         noise: [r for _, r in common.run_records(args.records / noise)]
-        for noise in dict.fromkeys([*NOISES, *args.noises, *on_disk])
-        if (args.records / noise).exists()
+        for noise in dict.fromkeys([*NOISES, *on_disk])
+        if noise in on_disk
     }
     return report(records, args.records)
 
