@@ -5,9 +5,12 @@
 
 Rows, each timed in blocks that alternate with the plain CQN-AS it is compared with (the CPU model changes
 between machines, so only the ratios carry over): one update (forward with the TD target, backward, AdamW) where
-the bootstrap also scores the stored BC proposal at s'; one acting step (select_action, one env) where ACT
-proposes and both sequences are scored (and ACT's chunk alone, the part of it that is ACT); and proposing for stored frames (once per demo frame at load, once
-per online frame when its episode is stored). ACT is the campaign's (dim 128, ff 512, 2 + 1 layers, chunk 16).
+the bootstrap also scores the BC prior's candidates at s'; one acting step (select_action, one env) where ACT
+proposes and every candidate is scored (and ACT's chunk alone, the part of it that is ACT); and proposing for
+stored frames (once per demo frame at load, once per online frame when its episode is stored). Columns: the
+hybrid with 2 candidates (the critic's greedy sequence and ACT's chunk), with 8 (+ 6 perturbed copies of the
+chunk) and with 3 (+ the critic's search in a box around the chunk: one more greedy search). ACT is the
+campaign's (dim 128, ff 512, 2 + 1 layers, chunk 16).
 """
 
 import argparse
@@ -61,8 +64,17 @@ def write_act(folder: Path) -> Path:
     return folder
 
 
-def policy(act: Path | None) -> CQNASPolicy:
+VARIANTS = {  # column -> the BC prior's options (None: plain CQN-AS)
+    "plain CQN-AS K=4": None,
+    "+ ACT prior, 2 candidates": {},
+    "8 candidates (6 perturbed)": {"bc_perturbations": 6},
+    "3 candidates (box 0.2)": {"bc_box_radius": 0.2},
+}
+
+
+def policy(act: Path | None, **options) -> CQNASPolicy:
     prior = dict(bc_policy_path=str(act), bc_input_aliases=[f"{ENV_STATE}={bl.OBS_STATE}"]) if act else {}
+    prior |= options
     cfg = CQNASConfig(device="cpu", input_features={bl.OBS_STATE: PolicyFeature(FeatureType.STATE, (STATE_DIM,))},
                       output_features={bl.ACTION: PolicyFeature(FeatureType.ACTION, (ACTION_DIM,))},
                       **RECIPE, **prior)  # fmt: skip
@@ -74,7 +86,7 @@ def batch(p: CQNASPolicy, with_proposal: bool) -> dict:
     out = {bl.OBS_STATE: torch.randn(BATCH, t, STATE_DIM), bl.ACTION: torch.rand(BATCH, k, ACTION_DIM) * 2 - 1,
            bl.REWARD: (torch.rand(BATCH, p.config.horizon) > 0.9).float(), bl.DEMO: torch.arange(BATCH) >= 64}  # fmt: skip
     if with_proposal:  # cqnas-train's replay: the stored proposal at s' (raw units)
-        out[bl.BC_PROPOSAL] = torch.rand(BATCH, k, ACTION_DIM) * 2 - 1
+        out[bl.BC_PROPOSAL] = torch.rand(BATCH, 1, k, ACTION_DIM) * 2 - 1  # [N, samples, K, D]
     return out
 
 
@@ -127,30 +139,35 @@ def main(argv=None) -> None:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     with tempfile.TemporaryDirectory() as tmp:
-        plain, hybrid = policy(None), policy(write_act(Path(tmp) / "act"))
+        act = write_act(Path(tmp) / "act")
+        policies = [policy(None) if o is None else policy(act, **o) for o in VARIANTS.values()]
+        hybrid = policies[1]
         rows = []
         for name, make, per in (("update (batch 64 + 64)", update_steps, 20),
                                 ("acting step (1 env)", acting_steps, 100)):  # fmt: skip
-            steps = [make(p, per) for p in (plain, hybrid)]
+            steps = [make(p, per) for p in policies]
             for step in steps:  # warm-up
                 step()
-            # plain and hybrid blocks alternate, so a load change on a shared machine hits both alike;
-            # the ratio is the median of the per-pair ratios
-            pairs = [[seconds(step, 1, warmup=0) / per * 1e3 for step in steps] for _ in range(args.repeats)]
-            a, b = (float(np.median(col)) for col in zip(*pairs))
-            rows.append((name, a, b, float(np.median([h / q for q, h in pairs]))))
+            # the variants' blocks alternate, so a load change on a shared machine hits all alike; each
+            # ratio is the median of the per-round ratios to plain CQN-AS
+            rounds = [[seconds(step, 1, warmup=0) / per * 1e3 for step in steps] for _ in range(args.repeats)]
+            ms = [float(np.median(col)) for col in zip(*rounds)]
+            ratios = [float(np.median([r[i] / r[0] for r in rounds])) for i in range(1, len(steps))]
+            rows.append((name, ms, ratios))
         frames = {bl.OBS_STATE: np.random.default_rng(0).normal(size=(2000, STATE_DIM)).astype(np.float32)}
         per_frame = seconds(lambda: hybrid.bc.raw_proposals(frames), args.repeats, warmup=1) / 2000 * 1e3
         raw = {bl.OBS_STATE: torch.randn(1, STATE_DIM)}
         act_chunk = seconds(lambda: hybrid.bc.prior.propose(raw), args.repeats * 100) * 1e3
     print(f"BC prior cost: {platform.processor() or platform.machine()}, torch {torch.__version__}, "
-          f"{args.threads} thread(s), median of {args.repeats} alternating pairs\n")  # fmt: skip
-    print("| what | plain CQN-AS K=4 (ms) | + ACT prior (ms) | ratio |")
-    print("| --- | --- | --- | --- |")
-    for name, a, b, ratio in rows:
-        print(f"| {name} | {a:.2f} | {b:.2f} | {ratio:.2f}x |")
-    print(f"| ACT's chunk alone, per acting step (1 env) | - | {act_chunk:.2f} | - |")
-    print(f"| ACT proposal per stored frame (batches of 512) | - | {per_frame:.3f} | - |")
+          f"{args.threads} thread(s), median of {args.repeats} alternating rounds; ms (ratio to plain)\n")  # fmt: skip
+    names = list(VARIANTS)
+    print(f"| what | {' | '.join(names)} |")
+    print("| --- |" + " --- |" * len(names))
+    for name, ms, ratios in rows:
+        cells = [f"{ms[0]:.2f}"] + [f"{m:.2f} ({r:.2f}x)" for m, r in zip(ms[1:], ratios, strict=True)]
+        print(f"| {name} | {' | '.join(cells)} |")
+    print(f"| ACT's chunk alone, per acting step (1 env) | - | {act_chunk:.2f} | - | - |")
+    print(f"| ACT proposal per stored frame (batches of 512) | - | {per_frame:.3f} | - | - |")
 
 
 if __name__ == "__main__":

@@ -19,8 +19,9 @@ for the chunked backup), an item for time t holds (T = S + H observation slots):
     terminal                        bool []                 optional: its episode ended by termination (not
                                                             a time limit); absent: demo episodes terminated
     episode_index                   int64 []
-    bc_proposal                     float32 [K, D_a]        optional (a BC prior): the BC policy's first K actions
-                                                            at o_{t+H} (raw; cqnas-train's replay, per frame)
+    bc_proposal                     float32 [M, K, D_a]     optional (a BC prior): M chunks of the BC policy's first
+                                                            K actions at o_{t+H} (raw; cqnas-train's replay caches
+                                                            them per frame as a side column)
 
 Slots 0..S-1 are the stacked observation at t; slots H..H+S-1 are the stacked observation at t+H.
 Frames before the episode start repeat the first frame (LeRobot's padding), frames past the end repeat the
@@ -43,6 +44,9 @@ DEMO = "demo"
 TERMINAL = "terminal"
 PAD_SUFFIX = "_is_pad"
 BC_PROPOSAL = "bc_proposal"
+# Layout keys that LeRobot's converters drop (they keep observation.*, action, next.reward / done and *_is_pad):
+# cqnas-train's update carries them around its preprocessor.
+CARRIED_KEYS = (DEMO, TERMINAL, BC_PROPOSAL)
 
 
 def observation_delta_indices(frame_stack: int, horizon: int) -> list[int]:

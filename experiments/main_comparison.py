@@ -53,6 +53,30 @@ METHODS = [
         kind="act_prior",
         overrides={"policy.action_sequence": 4, "policy.bc_preference": 0.01},
     ),
+    # Several candidates per state, each scored by the critic (acting and target), and a BC-only warm-up
+    Method(
+        "cqnas_k4_act_prior_pref_perturb6",
+        "CQN-AS K=4 + ACT prior, preference 0.01, 6 perturbed ACT chunks (std 0.1): 8 candidates",
+        kind="act_prior",
+        overrides={
+            "policy.action_sequence": 4,
+            "policy.bc_preference": 0.01,
+            "policy.bc_perturbations": 6,
+            "policy.bc_perturbation_std": 0.1,
+        },
+    ),
+    Method(
+        "cqnas_k4_act_prior_pref_box0.2",
+        "CQN-AS K=4 + ACT prior, preference 0.01, the critic's search in a box of +-0.2 around ACT's chunk",
+        kind="act_prior",
+        overrides={"policy.action_sequence": 4, "policy.bc_preference": 0.01, "policy.bc_box_radius": 0.2},
+    ),
+    Method(
+        "cqnas_k4_act_prior_pref_bconly2000",
+        "CQN-AS K=4 + ACT prior, preference 0.01, ACT alone for the first 2000 online env steps",
+        kind="act_prior",
+        overrides={"policy.action_sequence": 4, "policy.bc_preference": 0.01, "bc_only_steps": 2000},
+    ),
     Method(
         "cqnas_k4_act_prior_pref_acting",
         "CQN-AS K=4 + ACT prior, preference 0.01, acting only (no bootstrap proposal)",

@@ -16,8 +16,9 @@ observation windows reach one frame further than action / reward windows and the
 the cut (as the authors do: discount = 1 - terminated). Every item says whether its episode ended by
 termination (`terminal`, from the episode's last `dones` entry).
 
-BC proposals (a BC prior): one [K, D] chunk per stored row (`proposals`), handed out at the bootstrap
-observation of each window (slot S-1+H, clamped as the observations are) as `bc_proposal`.
+Side columns (`side`, e.g. a BC prior's proposals): arrays of one entry per stored row, each handed out under
+its own name at the bootstrap observation of each window (slot S-1+H, clamped as the observations are). The
+buffer does not know what they hold; whoever fills them reads them (policy/bc_prior.py).
 
 Sampling (`sampling=`): "frames" draws frames uniformly; "episodes" draws an episode uniformly, then a frame
 in it (the authors' replay: short, usually successful, episodes weigh more).
@@ -32,7 +33,6 @@ import torch
 
 from cqnas_lerobot.batch_layout import (
     ACTION,
-    BC_PROPOSAL,
     DEMO,
     OBS_STATE,
     PAD_SUFFIX,
@@ -127,7 +127,7 @@ class EpisodeBuffer:
         self._ep_demo: list[bool] = []
         self._demo_frames: np.ndarray | None = None  # cached flat indices of demo frames
         self._frames: np.ndarray | None = None  # cached flat indices of all frames (not final observations)
-        self._proposals: np.ndarray | None = None  # [rows, K, D] BC proposals, when a BC prior is used
+        self._side: dict[str, np.ndarray] = {}  # side columns {batch key: [rows, ...]}
 
     # ── construction ──────────────────────────────────────────────────
     @classmethod
@@ -147,7 +147,7 @@ class EpisodeBuffer:
         dones: np.ndarray | None = None,
         final_frame: np.ndarray | None = None,
         state_key: str = OBS_STATE,
-        proposals: np.ndarray | None = None,
+        side: Mapping[str, np.ndarray] | None = None,
     ) -> EpisodeBuffer:
         """Adopt already concatenated arrays without copying them (the decoded frame cache stays one copy).
 
@@ -184,18 +184,23 @@ class EpisodeBuffer:
         buf._ep_index = [int(i) for i in idx]
         buf._ep_demo = [bool(d) for d in np.asarray(demo)]
         buf._n = n
-        if proposals is not None:
-            buf.set_proposals(proposals)
+        for name, values in (side or {}).items():
+            buf.set_side(name, values)
         return buf
 
-    def set_proposals(self, proposals: np.ndarray) -> None:
-        """BC proposals [rows, K, D] of every stored row (frames and final observations), in order."""
-        proposals = np.ascontiguousarray(proposals, dtype=np.float32)
-        if len(proposals) != self._n or proposals.ndim != 3:
+    def set_side(self, name: str, values: np.ndarray) -> None:
+        """Side column `name` [rows, ...]: one entry per stored row (frames and final observations), in order."""
+        values = np.ascontiguousarray(values)
+        if len(values) != self._n:
             raise ValueError(
-                f"proposals must be [{self._n}, K, D] (one per stored row), got {proposals.shape}"
+                f"side column {name!r} must have {self._n} rows (one per stored row), got {values.shape}"
             )
-        self._proposals = proposals
+        self._side[name] = values
+
+    @property
+    def side_columns(self) -> dict[str, np.ndarray]:
+        """{name: [rows, ...]} of the stored rows."""
+        return {k: v[: self._n] for k, v in self._side.items()}
 
     def row_frames(self) -> dict[str, np.ndarray]:
         """Every stored row's observation {state key: [rows, D], camera: uint8 [rows, 3, h, w]}."""
@@ -213,8 +218,7 @@ class EpisodeBuffer:
         if self._states is not None:
             self._states = _grow(self._states[: self._n], cap)
         self._images = {k: _grow(v[: self._n], cap) for k, v in self._images.items()}
-        if self._proposals is not None:
-            self._proposals = _grow(self._proposals[: self._n], cap)
+        self._side = {k: _grow(v[: self._n], cap) for k, v in self._side.items()}
 
     def append_episode(
         self,
@@ -226,13 +230,13 @@ class EpisodeBuffer:
         dones: np.ndarray | None = None,
         episode_index: int | None = None,
         final_frame: Mapping[str, np.ndarray] | None = None,
-        proposals: np.ndarray | None = None,
+        side: Mapping[str, np.ndarray] | None = None,
     ) -> int:
         """Append one finished episode of L frames: actions [L, A], rewards [L] (r_t after a_t), states
         [L, D], images {key: uint8 [L, 3, h, w]}, demo flag, dones [L] (True at the last frame when the
         episode terminated). final_frame: the observation after the last action ({state key / camera key:
-        one frame}), for an episode cut by a time limit. proposals: BC proposals [rows, K, D] of its rows
-        (frames, then the final observation), in a buffer that holds them. Returns the internal episode id."""
+        one frame}), for an episode cut by a time limit. side: the side columns of its rows (frames, then the
+        final observation), every column the buffer holds. Returns the internal episode id."""
         actions = np.asarray(actions, dtype=np.float32)
         length = len(actions)
         if final_frame is not None:  # one more observation row: state / images get it, the rest is unused
@@ -252,18 +256,20 @@ class EpisodeBuffer:
             raise ValueError(
                 f"append_episode: images keys {sorted(images)} != buffer cameras {sorted(self._images)}"
             )
-        if (proposals is None) != (self._proposals is None) and not (self._n == 0 and proposals is not None):
-            raise ValueError("append_episode: give proposals for every episode of a buffer with BC proposals")
+        side = {k: np.asarray(v) for k, v in (side or {}).items()}
+        if set(side) != set(self._side) and not (self._n == 0 and not self._side):
+            raise ValueError(
+                f"append_episode: side columns {sorted(side)} != the buffer's {sorted(self._side)}"
+            )
         start, end = self._n, self._n + rows
-        if proposals is not None:
-            proposals = np.asarray(proposals, np.float32)
-            if len(proposals) != rows:
-                raise ValueError(f"append_episode: proposals for {rows} rows, got {len(proposals)}")
-            if self._proposals is None:
-                self._proposals = np.zeros((len(self._actions), *proposals.shape[1:]), np.float32)
+        for name, values in side.items():
+            if len(values) != rows:
+                raise ValueError(f"append_episode: side column {name!r} for {rows} rows, got {len(values)}")
+            if name not in self._side:
+                self._side[name] = np.zeros((len(self._actions), *values.shape[1:]), values.dtype)
         self._ensure_capacity(end)
-        if proposals is not None:
-            self._proposals[start:end] = proposals
+        for name, values in side.items():
+            self._side[name][start:end] = values
         self._actions[start:end] = actions
         self._rewards[start:end] = rewards
         self._dones[start:end] = False if dones is None else np.asarray(dones, dtype=bool).reshape(rows)
@@ -394,10 +400,8 @@ class EpisodeBuffer:
         batch[DEMO] = torch.from_numpy(np.asarray(self._ep_demo, dtype=bool)[ep])
         batch[TERMINAL] = torch.from_numpy(self._dones[self._frame_end[t] - 1])
         batch[EPISODE_INDEX] = torch.from_numpy(np.asarray(self._ep_index, dtype=np.int64)[ep])
-        if self._proposals is not None:  # at the bootstrap observation: slot S-1+H of the window
-            batch[BC_PROPOSAL] = torch.from_numpy(
-                self._proposals[obs_idx[:, self.frame_stack - 1 + self.horizon]]
-            )
+        for name, values in self._side.items():  # at the bootstrap observation: slot S-1+H of the window
+            batch[name] = torch.from_numpy(values[obs_idx[:, self.frame_stack - 1 + self.horizon]])
         return batch
 
     def sample(

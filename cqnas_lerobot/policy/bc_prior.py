@@ -24,6 +24,7 @@ from lerobot.processor import ObservationProcessorStep, ProcessorStepRegistry
 from torch import Tensor
 
 from cqnas_lerobot import batch_layout as bl
+from cqnas_lerobot.policy.bc_path_check import check_bc_policy_path
 
 BC_FOLDER = "bc_policy"  # the BC policy's folder inside an exported CQN-AS policy
 RAW_PREFIX = "observation.bc_raw."
@@ -98,6 +99,7 @@ class BCPrior:
         from lerobot.configs.policies import PreTrainedConfig
         from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
+        check_bc_policy_path(path)  # each wrong value its own line, before LeRobot opens it
         where = f"`--policy.bc_policy_path={path}`"
         try:
             cfg = PreTrainedConfig.from_pretrained(path)
@@ -181,59 +183,93 @@ class BCPrior:
 
 
 class BCProposer(torch.nn.Module):
-    """The BC prior as the critic sees it: proposals in the critic's action space [-1, 1], and how often the
-    critic took them. Its buffers (the preprocessor's action range) are saved with the critic's weights; the
-    BC policy itself is a plain attribute, frozen, saved beside them (bc_policy/)."""
+    """The BC prior as the critic sees it: the candidate sequences it offers in the critic's action space
+    [-1, 1] (`bc_samples` chunks of the BC policy, `bc_perturbations` perturbed copies of the first one, and
+    the box around it that the critic searches when `bc_box_radius` > 0), the proposals it caches per stored
+    frame for the TD target, and how often the critic took a candidate. Its buffers (the preprocessor's action
+    range) are saved with the critic's weights; the BC policy itself is a plain attribute, frozen, saved beside
+    them (bc_policy/)."""
 
-    def __init__(self, prior: BCPrior, action_dim: int, steps: int, low: Tensor | None, high: Tensor | None):
+    def __init__(self, prior: BCPrior, config, action_dim: int, low: Tensor | None, high: Tensor | None):
         super().__init__()
-        self.prior, self.steps = prior, steps
+        self.prior, self.steps = prior, config.action_sequence
+        self.samples, self.perturbations = config.bc_samples, config.bc_perturbations
+        self.perturbation_std, self.box_radius = config.bc_perturbation_std, config.bc_box_radius
         self.register_buffer("action_low", torch.full((action_dim,), -1.0) if low is None else low)
         self.register_buffer("action_high", torch.ones(action_dim) if high is None else high)
         self.choices = {"explore": [0, 0], "greedy": [0, 0]}  # [BC sequence taken, decisions]
+        self.critic_may_override = True  # False: every decision takes the first proposal (BC-only warm-up)
 
     def to_critic(self, raw: Tensor) -> Tensor:
-        """BC chunk in raw action units [N, C, D] -> its first K steps in [-1, 1] (LeRobot's MIN_MAX:
+        """BC chunks in raw action units [..., C, D] -> their first K steps in [-1, 1] (LeRobot's MIN_MAX:
         2 (x - min) / (max - min) - 1, a zero range counted as 1e-8; outside the range clipped)."""
         low, high = self.action_low, self.action_high
         span = torch.where(high > low, high - low, torch.full_like(high, 1e-8))
-        return (2 * (raw[:, : self.steps] - low) / span - 1).clamp(-1.0, 1.0)
+        return (2 * (raw[..., : self.steps, :] - low) / span - 1).clamp(-1.0, 1.0)
+
+    def sample(self, raw: dict[str, Tensor]) -> Tensor:
+        """`samples` chunks of the BC policy per state [B, M, C, D] (raw units) at raw observations [B, ...]."""
+        if self.samples == 1:
+            return self.prior.propose(raw)[:, None]
+        n = len(next(iter(raw.values())))
+        tiled = {k: v.repeat(self.samples, *[1] * (v.dim() - 1)) for k, v in raw.items()}  # sample-major
+        chunks = self.prior.propose(tiled)  # [M * B, C, D]
+        return chunks.view(self.samples, n, *chunks.shape[1:]).transpose(0, 1)
 
     @torch.no_grad()
     def raw_proposals(self, frames: dict, batch_size: int = 512) -> Tensor:
-        """Proposals (first K steps, raw action units) [N, K, D] of stored frames {key: [N, ...]}: demos when
-        loaded, online episodes when stored (once per frame; the TD target looks them up)."""
+        """Proposals (first K steps, raw action units) [N, M, K, D] of stored frames {key: [N, ...]}: demos
+        when loaded, online episodes when stored (once per frame; the TD target looks them up)."""
         keys, n = self.prior.dataset_keys, len(next(iter(frames.values())))
         device = self.action_low.device
         parts = [
-            self.prior.propose(frames_as_raw({k: frames[k][i : i + batch_size] for k in keys}, keys, device))
+            self.sample(frames_as_raw({k: frames[k][i : i + batch_size] for k in keys}, keys, device))
             for i in range(0, n, batch_size)
         ]
-        return torch.cat(parts)[:, : self.steps].cpu()
+        return torch.cat(parts)[:, :, : self.steps].cpu()
+
+    def side_columns(self, frames: dict) -> dict[str, np.ndarray]:
+        """The replay's side columns for stored rows {key: [N, ...]}: the cached proposals under bc_proposal."""
+        return {bl.BC_PROPOSAL: self.raw_proposals(frames).numpy()}
 
     def proposal(self, batch: dict[str, Tensor], slot: int = -1) -> Tensor:
-        """The proposal [N, K, D] in the critic's space at the raw observation copies of a preprocessed batch
-        (KeepRawObservationStep); a frame window [N, T, ...] is read at `slot`."""
+        """The proposals [N, M, K, D] in the critic's space at the raw observation copies of a preprocessed
+        batch (KeepRawObservationStep); a frame window [N, T, ...] is read at `slot`."""
         raw = {}
         for key in self.prior.dataset_keys:
             x = batch[raw_key(key)]
             frame_dims = 3 if bl.is_image_key(key) else 1
             raw[key] = x[:, slot] if x.dim() > frame_dims + 1 else x
-        return self.to_critic(self.prior.propose(raw))
+        return self.to_critic(self.sample(raw))
 
     def with_bootstrap_proposal(self, batch: dict[str, Tensor], next_slot: int) -> dict[str, Tensor]:
-        """batch[bc_proposal] in the critic's space: cqnas-train's replay carries it in raw units (stored per
-        frame); lerobot-train's batches do not, so it is proposed here from the observation o_{t+H}."""
+        """batch[bc_proposal] [N, M, K, D] in the critic's space: cqnas-train's replay carries it in raw units
+        (cached per frame); lerobot-train's batches do not, so it is proposed here from the observation o_{t+H}."""
         if bl.BC_PROPOSAL in batch:
             return {**batch, bl.BC_PROPOSAL: self.to_critic(batch[bl.BC_PROPOSAL].float())}
         return {**batch, bl.BC_PROPOSAL: self.proposal(batch, next_slot)}
+
+    def candidates(self, proposals: Tensor) -> Tensor:
+        """The sampled proposals [N, M, K, D] and `perturbations` noisy copies of the first: [N, M + P, K, D]."""
+        if not self.perturbations:
+            return proposals
+        base = proposals[:, :1]
+        noise = torch.randn(len(base), self.perturbations, *base.shape[2:], device=base.device)
+        return torch.cat([proposals, (base + self.perturbation_std * noise).clamp(-1.0, 1.0)], dim=1)
+
+    def box(self, proposals: Tensor) -> tuple[Tensor, Tensor] | None:
+        """The box [p - r, p + r] around the first proposal p [N, K, D] that the critic searches (None: no box)."""
+        if self.box_radius <= 0:
+            return None
+        centre = proposals[:, 0]
+        return centre - self.box_radius, centre + self.box_radius
 
     def count(self, kind: str, taken: Tensor) -> None:
         chosen, total = self.choices[kind]
         self.choices[kind] = [chosen + int(taken.sum()), total + len(taken)]
 
     def pop_share(self, kind: str) -> float | None:
-        """Share of decisions (acting: "explore", evaluation: "greedy") that took the BC sequence since the
+        """Share of decisions (acting: "explore", evaluation: "greedy") that took a BC candidate since the
         last call; None if there were none."""
         chosen, total = self.choices[kind]
         self.choices[kind] = [0, 0]

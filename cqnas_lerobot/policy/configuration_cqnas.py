@@ -86,6 +86,13 @@ class CQNASConfig(PreTrainedConfig):
             where the critic cannot tell the two apart.
         bc_in_target: Also choose between the greedy sequence and the proposal at s' in the TD target (IBRL's
             bootstrap); False: the target bootstraps the greedy sequence only (the acting-only ablation).
+        bc_samples: Chunks drawn from the BC policy per state (1 for a deterministic one such as LeRobot's ACT;
+            more for a stochastic one such as Diffusion Policy: best-of-N as in Q-chunking), each a candidate.
+        bc_perturbations: Perturbed copies of the BC chunk per state, each one more candidate: a local search
+            around the user's policy (Gaussian noise of std `bc_perturbation_std` in the critic's space [-1, 1]).
+        bc_box_radius: > 0: one more candidate, the critic's own coarse-to-fine search restricted at every
+            level to the bins that meet the box [p - r, p + r] around the BC chunk p (a residual in the critic's
+            action space). Every candidate is scored by the same critic call, when acting and in the target.
         action_margin: Widens the action min/max stats by this fraction of the range on each side before
             MIN_MAX scaling to [-1, 1] (0 default, 0.2 RLBench).
         demo_from_episode_success, demo_success_key: Legacy, ignored (kept so that config.json files written
@@ -155,6 +162,10 @@ class CQNASConfig(PreTrainedConfig):
     bc_softmax_beta: float = 10.0
     bc_preference: float = 0.0
     bc_in_target: bool = True
+    bc_samples: int = 1
+    bc_perturbations: int = 0
+    bc_perturbation_std: float = 0.1
+    bc_box_radius: float = 0.0
 
     action_margin: float = 0.0
     demo_from_episode_success: bool = True
@@ -229,10 +240,12 @@ class CQNASConfig(PreTrainedConfig):
             raise ValueError(f"`critic_target_tau` must be in (0, 1], got {self.critic_target_tau}.")
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"`gamma` must be in (0, 1], got {self.gamma}.")
-        if min(self.action_margin, self.random_shift_pad, self.exploration_std, self.bc_preference) < 0:
-            raise ValueError(
-                "`action_margin`, `random_shift_pad`, `exploration_std` and `bc_preference` must be >= 0."
-            )
+        for name in ("action_margin", "random_shift_pad", "exploration_std", "bc_preference", "bc_perturbations",
+                     "bc_perturbation_std", "bc_box_radius"):  # fmt: skip
+            if not getattr(self, name) >= 0:  # NaN too
+                raise ValueError(f"`{name}` must be >= 0, got {getattr(self, name)}.")
+        if not self.bc_samples >= 1:
+            raise ValueError(f"`bc_samples` must be >= 1, got {self.bc_samples}.")
         if self.bc_input_aliases:
             from cqnas_lerobot.policy.bc_prior import parse_aliases
 

@@ -2,8 +2,9 @@
 
 forward() consumes the batch of `cqnas_lerobot.batch_layout` after the preprocessor (state z-normalised,
 action scaled to [-1, 1]); acting keeps its own frame-stack history, since environments give single frames. With a BC prior
-(`bc_policy_path`, bc_prior.py) the critic chooses between its own greedy sequence and the BC policy's, by
-the value the TD loss gives a taken sequence (sequence_value.py), when acting and in the TD target.
+(`bc_policy_path`, bc_prior.py) the critic chooses among its own greedy sequence and the BC prior's candidates
+(its chunks, perturbed copies, the critic's search in a box around the chunk), by the value the TD loss gives
+a taken sequence (sequence_value.py), in one batched critic call, when acting and in the TD target.
 """
 
 import copy
@@ -24,12 +25,7 @@ from cqnas_lerobot.policy.folder_files import check_policy_folder
 from cqnas_lerobot.policy.networks import ConvEncoder, Critic, random_shift
 from cqnas_lerobot.policy.open_loop import OpenLoopExecutor
 from cqnas_lerobot.policy.processor_cqnas import widen_action_stats
-from cqnas_lerobot.policy.sequence_value import (
-    choose_proposal,
-    gather_bins,
-    sequence_logits,
-    sequence_score,
-)
+from cqnas_lerobot.policy.sequence_value import choose, gather_bins, score_candidates, sequence_score
 from cqnas_lerobot.policy.temporal_ensemble import TemporalEnsembler
 
 ACTING_STATE = ("_history", "_new_episode", "_open_loop", "_ensembler")
@@ -91,7 +87,7 @@ class CQNASPolicy(PreTrainedPolicy):
         if stats and bl.ACTION in stats:
             action = widen_action_stats(stats, c.action_margin)[bl.ACTION]
             low, high = (torch.as_tensor(action[k], dtype=torch.float32).reshape(-1) for k in ("min", "max"))
-        self.bc = BCProposer(prior, self.action_dim, c.action_sequence, low, high)
+        self.bc = BCProposer(prior, c, self.action_dim, low, high)
 
     def _save_pretrained(self, save_directory: Path, state_dict=None) -> None:
         """LeRobot's policy folder; with a BC prior also the BC policy in bc_policy/ (the config points there)."""
@@ -234,20 +230,36 @@ class CQNASPolicy(PreTrainedPolicy):
 
     def bootstrap_logits(self, next_img, next_state, proposal: Tensor | None) -> tuple[Tensor, Tensor | None]:
         """The target critic's outputs [N, L, K, D, A] at the sequence bootstrapped from s': the online
-        critic's greedy one (double-Q, as the authors), or the better of it and the BC proposal [N, K, D] by
-        the target critic's score (IBRL's bootstrap). Also which samples took the proposal (None: no prior)."""
+        critic's greedy one (double-Q, as the authors), or the best of it and the BC prior's candidates built
+        from the proposals [N, M, K, D] by the target critic's score (IBRL's bootstrap; Q-chunking's best-of-N).
+        Also which samples took a BC candidate (None: no prior)."""
         cfg = self.config
-        next_idx = self.greedy_bins(self.critic, self.critic.embed(next_img, next_state))
+        online_hws = self.critic.embed(next_img, next_state)
+        next_idx = self.greedy_bins(self.critic, online_hws)
         next_prev = codec.previous_level_actions(next_idx.movedim(1, 0), cfg.bins).movedim(0, 1)
         hws = self.critic_target.embed(next_img, next_state)
         greedy = gather_bins(self.critic_target(hws, next_prev, self.level_ids), next_idx).float()
         if proposal is None:
             return greedy, None
-        offered = sequence_logits(self.critic_target, hws, proposal, self.level_ids, cfg.bins)
-        dist = cfg.use_distributional
-        take = choose_proposal(sequence_score(greedy, self.support, dist), sequence_score(offered, self.support, dist),
-                               cfg.bc_selection, cfg.bc_softmax_beta, cfg.bc_preference)  # fmt: skip
-        return torch.where(take.view(-1, 1, 1, 1, 1), offered, greedy), take
+        offered = self.bc_candidates(self.critic, online_hws, proposal)
+        logits, scores = score_candidates(self.critic_target, hws, offered, self.level_ids, cfg.bins, self.support,
+                                          cfg.use_distributional)  # fmt: skip
+        own = sequence_score(greedy, self.support, cfg.use_distributional)
+        pick = choose(
+            torch.cat([own[:, None], scores], 1), cfg.bc_selection, cfg.bc_softmax_beta, cfg.bc_preference
+        )
+        every = torch.cat([greedy[None], logits])  # [1 + C, N, L, K, D, A]
+        return every[pick, torch.arange(len(pick), device=pick.device)], pick > 0
+
+    def bc_candidates(self, search_critic: Critic, search_hws: list[Tensor], proposal: Tensor) -> Tensor:
+        """The BC prior's candidates [N, C, K, D]: its proposals [N, M, K, D] (with their perturbed copies), and
+        with a box the greedy sequence of `search_critic` restricted to it."""
+        offered = self.bc.candidates(proposal)
+        box = self.bc.box(proposal)
+        if box is None:
+            return offered
+        boxed = codec.decode(self.greedy_bins(search_critic, search_hws, box).movedim(1, 0), self.config.bins)
+        return torch.cat([offered, boxed[:, None]], dim=1)
 
     # --------------------------------------------------------------------------------------------- acting
     @torch.no_grad()
@@ -275,8 +287,9 @@ class CQNASPolicy(PreTrainedPolicy):
         return action
 
     def _plan(self, stacked: dict[str, Tensor], batch: dict[str, Tensor], explore: bool) -> Tensor:
-        """The sequence [B, K, D] to execute: the acting critic's greedy one; with a BC prior, the better of
-        it (plus exploration noise when exploring) and the BC proposal, by the acting critic's score."""
+        """The sequence [B, K, D] to execute: the acting critic's greedy one; with a BC prior, the best of it
+        (plus exploration noise when exploring) and the BC prior's candidates, by the acting critic's score;
+        the first BC proposal while the critic may not override it yet (a BC-only warm-up)."""
         cfg = self.config
         critic = self.critic_target if cfg.acting_critic == "target" else self.critic
         with self._autocast():
@@ -288,13 +301,17 @@ class CQNASPolicy(PreTrainedPolicy):
             if explore:
                 own = (own + cfg.exploration_std * torch.randn_like(own)).clamp(-1.0, 1.0)
             proposal = self.bc.proposal(batch)
-            both = sequence_logits(critic, [torch.cat([h, h]) for h in hws], torch.cat([own, proposal]),
-                                   self.level_ids, cfg.bins)  # fmt: skip
-        score = sequence_score(both, self.support, cfg.use_distributional)
-        n = len(own)
-        take = choose_proposal(score[:n], score[n:], cfg.bc_selection, cfg.bc_softmax_beta, cfg.bc_preference)
-        self.bc.count("explore" if explore else "greedy", take)
-        return torch.where(take[:, None, None], proposal, own)
+            if not self.bc.critic_may_override:
+                self.bc.count("explore" if explore else "greedy", torch.ones(len(own), dtype=torch.bool))
+                return proposal[:, 0]
+            every = torch.cat(
+                [own[:, None], self.bc_candidates(critic, hws, proposal)], dim=1
+            )  # [B, 1 + C, K, D]
+            _, scores = score_candidates(critic, hws, every, self.level_ids, cfg.bins, self.support,
+                                         cfg.use_distributional)  # fmt: skip
+        pick = choose(scores, cfg.bc_selection, cfg.bc_softmax_beta, cfg.bc_preference)
+        self.bc.count("explore" if explore else "greedy", pick > 0)
+        return every[torch.arange(len(pick), device=pick.device), pick]
 
     def _stack_observation(self, batch: dict[str, Tensor], push: bool) -> dict[str, Tensor]:
         """Stacks the last S frames per key into [B, S, ...]; inputs that already have S frames pass through."""
@@ -343,8 +360,11 @@ class CQNASPolicy(PreTrainedPolicy):
         return img, state
 
     @torch.no_grad()
-    def greedy_bins(self, critic: Critic, hws: list[Tensor]) -> Tensor:
-        """Greedy coarse-to-fine bins [N, L, K, D]; a level whose bins are all within 1e-4 picks at random."""
+    def greedy_bins(
+        self, critic: Critic, hws: list[Tensor], box: tuple[Tensor, Tensor] | None = None
+    ) -> Tensor:
+        """Greedy coarse-to-fine bins [N, L, K, D]; a level whose bins are all within 1e-4 picks at random.
+        box (low, high) [N, K, D]: every level chooses among the bins that meet the box only."""
         cfg = self.config
         n, k, d = hws[0].shape[0], cfg.action_sequence, self.action_dim
         prev = hws[0].new_zeros(n, 1, k, d, dtype=torch.float32)
@@ -352,9 +372,12 @@ class CQNASPolicy(PreTrainedPolicy):
         for level in range(cfg.levels):
             logits = critic(hws, prev, self.level_ids[level : level + 1]).float()[:, 0]  # [N, K, D, B, A]
             q = c51.expected_q(logits, self.support) if cfg.use_distributional else logits[..., 0]
-            best = q.argmax(-1)
-            flat = (q.amax(-1) - q.amin(-1)) < 1e-4
-            best = torch.where(flat, torch.randint_like(best, cfg.bins), best)
+            if box is None:
+                best = q.argmax(-1)
+                flat = (q.amax(-1) - q.amin(-1)) < 1e-4
+                best = torch.where(flat, torch.randint_like(best, cfg.bins), best)
+            else:
+                best = _best_in_box(q, prev[:, 0], box, level, cfg.bins)
             prev = codec.level_midpoint(prev, best[:, None], level, cfg.bins)
             out.append(best)
         return torch.stack(out, dim=1)
@@ -382,6 +405,19 @@ class CQNASPolicy(PreTrainedPolicy):
     def _autocast(self):
         device = self.support.device.type
         return torch.autocast(device, dtype=torch.bfloat16, enabled=self.config.use_bf16_autocast)
+
+
+def _best_in_box(q: Tensor, mid: Tensor, box: tuple[Tensor, Tensor], level: int, bins: int) -> Tensor:
+    """The greedy bin [N, K, D] of q [N, K, D, B] among the bins of the interval centred at `mid` [N, K, D]
+    (level `level`) that meet the box [low, high]; all within 1e-4: one of those at random."""
+    width = 2.0 / bins**level
+    edges = (mid - width / 2)[..., None] + torch.arange(bins + 1, device=q.device) * (width / bins)
+    meets = (edges[..., 1:] > box[0][..., None]) & (edges[..., :-1] < box[1][..., None])
+    masked = q.masked_fill(~meets, float("-inf"))
+    best = masked.argmax(-1)
+    spread = masked.amax(-1) - q.masked_fill(~meets, float("inf")).amin(-1)
+    anywhere = torch.rand_like(q).masked_fill(~meets, -1.0).argmax(-1)
+    return torch.where(spread < 1e-4, anywhere, best)
 
 
 def _locate_bc_policy(path: str, pretrained: str, hub: dict) -> str:

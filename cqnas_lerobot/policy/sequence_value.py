@@ -1,10 +1,11 @@
-"""The critic's value of a given continuous action sequence, and the choice between two sequences by it.
+"""The critic's value of a given continuous action sequence, and the choice among candidate sequences by it.
 
 A sequence is valued exactly as the TD loss values a taken action: encoded to one bin per level, each level
-fed the previous levels' midpoints, the chosen bins' outputs gathered ([N, L, K, D, A]). To compare two
-sequences with one number each (IBRL's choice between the BC proposal and the critic's own), the score is
-the expected Q of the finest level averaged over the K steps and D dimensions: the finest level is the one
-that values the sequence as executed, and every (step, dimension) head is an equal part of it.
+fed the previous levels' midpoints, the chosen bins' outputs gathered ([N, L, K, D, A]). To compare
+candidates with one number each (IBRL's choice between the BC proposal and the critic's own, or among several
+proposals), the score is the expected Q of the finest level averaged over the K steps and D dimensions: the
+finest level is the one that values the sequence as executed, and every (step, dimension) head is an equal
+part of it.
 """
 
 from __future__ import annotations
@@ -43,14 +44,27 @@ def sequence_score(chosen: Tensor, support: Tensor, distributional: bool) -> Ten
     return expected(chosen[:, -1], support, distributional).mean((1, 2))
 
 
-def choose_proposal(
-    own: Tensor, proposal: Tensor, selection: str, beta: float, preference: float = 0.0
-) -> Tensor:
-    """[N] True where the proposal is taken: the higher score, the proposal's raised by `preference`
-    ("argmax", ties to the critic's own), or a draw from softmax(beta * [own, proposal + preference])
-    ("softmax", IBRL's soft variant)."""
-    proposal = proposal + preference
+def choose(scores: Tensor, selection: str, beta: float, preference: float = 0.0) -> Tensor:
+    """Which candidate to take [N] (long) of scores [N, C]: column 0 is the critic's own sequence, columns 1..
+    the proposals, each raised by `preference`. "argmax": the best proposal if it beats the critic's own
+    (ties to the critic's own), else 0; "softmax": a draw from softmax(beta * scores), IBRL's soft variant."""
+    own, offered = scores[:, 0], scores[:, 1:] + preference
     if selection == "argmax":
-        return proposal > own
-    probs = torch.softmax(beta * torch.stack([own, proposal], dim=-1).float(), dim=-1)
-    return torch.rand_like(probs[:, 1]) < probs[:, 1]
+        best, where = offered.max(dim=1)
+        return torch.where(best > own, where + 1, torch.zeros_like(where))
+    probs = torch.softmax(beta * torch.cat([own[:, None], offered], dim=1).float(), dim=1)
+    # inverse CDF over the columns in the order 1, 2, .., C-1, 0 (with two columns: u < p_1 takes the proposal)
+    order = torch.cat([torch.arange(1, probs.shape[1]), torch.zeros(1, dtype=torch.long)]).to(probs.device)
+    u = torch.rand_like(probs[:, 0])
+    position = (u[:, None] >= probs[:, order].cumsum(1)).sum(1).clamp(max=probs.shape[1] - 1)
+    return order[position]
+
+
+def score_candidates(critic, hws: list[Tensor], candidates: Tensor, level_ids: Tensor, bins: int, support: Tensor,
+                     distributional: bool) -> tuple[Tensor, Tensor]:  # fmt: skip
+    """Candidates [N, C, K, D] -> (their outputs [C, N, L, K, D, A], scores [N, C]) in one batched critic call
+    (candidate-major rows)."""
+    n, c = candidates.shape[:2]
+    logits = sequence_logits(critic, [torch.cat([h] * c) for h in hws], candidates.transpose(0, 1).flatten(0, 1),
+                             level_ids, bins)  # fmt: skip
+    return logits.view(c, n, *logits.shape[1:]), sequence_score(logits, support, distributional).view(c, n).T

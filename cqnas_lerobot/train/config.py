@@ -28,8 +28,8 @@ TRAIN_CONFIG_NAME = "train_config.json"
 # --log_freq=0 would otherwise divide by zero after the first update, inside a half-made run folder).
 MIN_VALUES = {
     "seed": 0, "offline_steps": 0, "online_steps": 0, "batch_size": 1, "n_envs": 1, "warmup_steps": 0,
-    "eval_freq": 0, "eval_episodes": 0, "eval_n_envs": 1, "eval_seed": 0, "max_episode_steps": 0,
-    "video_episodes": 0, "save_freq": 0, "keep_checkpoints": 0, "log_freq": 1, "num_threads": 0,
+    "bc_only_steps": 0, "eval_freq": 0, "eval_episodes": 0, "eval_n_envs": 1, "eval_seed": 0,
+    "max_episode_steps": 0, "video_episodes": 0, "save_freq": 0, "keep_checkpoints": 0, "log_freq": 1, "num_threads": 0,
 }  # fmt: skip
 MIN_HINTS = {
     "log_freq": " (log the losses every N updates; 1 logs every update)",
@@ -79,6 +79,9 @@ class CQNASTrainConfig:
         (uniform over frames: long, usually failed, episodes weigh more).
     n_envs / async_envs: parallel online envs (gymnasium AsyncVectorEnv when async and n_envs > 1).
     warmup_steps: uniformly random online actions before the policy acts (0: the paper with demos).
+    bc_only_steps: with a BC prior, the first online env steps (and the evaluations among them) execute the
+        BC policy's chunk: the critic trains on them but may override the BC policy only afterwards (0: from
+        the start). A warm-up against the dip of a critic that overrides before it has seen online data.
     eval_freq: evaluate every this many updates offline / env steps online (0: only at phase ends).
     eval_episodes: episodes per evaluation; eval_n_envs: envs stepping them at once, one batched forward
         per step (an env whose episode ends takes the next one; 3-5 about halve a 20-episode evaluation).
@@ -114,6 +117,7 @@ class CQNASTrainConfig:
     n_envs: int = 1
     async_envs: bool = False
     warmup_steps: int = 0
+    bc_only_steps: int = 0
     eval_freq: int = 0
     eval_episodes: int = 10
     eval_n_envs: int = 1

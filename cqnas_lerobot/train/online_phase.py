@@ -101,6 +101,8 @@ class OnlinePhase:
     def env_step(self, obs: dict, records: list[EpisodeRecord]) -> dict:
         """One step of all envs: act, store the episodes that finished; returns the next observations."""
         s, n = self.state, self.cfg.n_envs
+        if self.bc is not None:  # the BC-only warm-up, and the evaluations within it
+            self.bc.critic_may_override = s["env_step"] >= self.cfg.bc_only_steps
         batch = self.actor.observe(obs, self.envs.tasks)
         if s["env_step"] < self.cfg.warmup_steps:
             low, high = self.action_bounds
@@ -138,22 +140,23 @@ def store_episode(
     episode counters are advanced."""
     frames = {k: np.stack(v) for k, v in record.frames.items()}
     images = {k: v for k, v in frames.items() if k != OBS_STATE}
-    proposals = None
-    if bc is not None:  # once per stored row (frames, then the final observation)
+    side = None
+    if bc is not None:  # the prior's cached proposals, once per stored row (frames, then the final one)
         rows = frames if record.final_frame is None else {
             k: np.concatenate([v, np.asarray(record.final_frame[k])[None]]) for k, v in frames.items()
         }  # fmt: skip
-        proposals = bc.raw_proposals(rows).numpy()
+        side = bc.side_columns(rows)
     online.append_episode(
         actions=np.stack(record.actions),
         rewards=np.asarray(record.rewards, np.float32),
         states=frames.get(OBS_STATE),
         images=images,
         demo=success,
-        dones=np.eye(len(record), dtype=bool)[-1] & success,
+        # no bootstrap past a termination, a failure's included (a success always ends the episode's task)
+        dones=np.eye(len(record), dtype=bool)[-1] & (record.terminated or success),
         episode_index=100_000_000 + state["online_episodes"],
         final_frame=record.final_frame,  # truncated episodes: bootstrap through the time limit
-        proposals=proposals,
+        side=side,
     )
     state["online_episodes"] += 1
     state["online_successes"] += int(success)

@@ -72,8 +72,8 @@ def buffer_arrays(buffer: EpisodeBuffer) -> dict[str, np.ndarray]:
         arrays["states"] = buffer._states[:n]
     for key, frames in buffer._images.items():
         arrays[f"image:{key}"] = frames[:n]
-    if buffer._proposals is not None:
-        arrays["bc_proposals"] = buffer._proposals[:n]
+    for name, values in buffer.side_columns.items():
+        arrays[f"side:{name}"] = values
     return arrays
 
 
@@ -95,5 +95,5 @@ def buffer_from_arrays(template: EpisodeBuffer, arrays: dict[str, np.ndarray]) -
         states=arrays.get("states"),
         images=images,
         state_key=template.state_key,
-        proposals=arrays.get("bc_proposals"),
+        side={k.removeprefix("side:"): v for k, v in arrays.items() if k.startswith("side:")},
     )

@@ -106,6 +106,7 @@ class EpisodeRecord:
     actions: list = field(default_factory=list)
     rewards: list = field(default_factory=list)
     final_frame: dict[str, np.ndarray] | None = None  # the observation after the last action (time limit)
+    terminated: bool = False  # ended by the env's termination (a success, or a failure the env ends on)
 
     def add(self, frames: dict[str, np.ndarray], action: np.ndarray, reward: float) -> None:
         for key, value in frames.items():
@@ -144,6 +145,7 @@ def rollout_step(
     for i, record in enumerate(records):
         record.add({k: v[i] for k, v in frames.items()}, actions[i], float(reward[i]))
         if terminated[i] or truncated[i]:
+            record.terminated = bool(terminated[i])
             final = info.get("final_obs")
             if truncated[i] and not terminated[i] and final is not None and final[i] is not None:
                 record.final_frame = _single_frame(final[i], to_frames)

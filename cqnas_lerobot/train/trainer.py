@@ -30,7 +30,7 @@ from lerobot.policies.factory import make_pre_post_processors
 from lerobot.utils.utils import init_logging
 from tqdm import tqdm
 
-from cqnas_lerobot.batch_layout import BC_PROPOSAL, DEMO
+from cqnas_lerobot.batch_layout import CARRIED_KEYS
 from cqnas_lerobot.data.loader import OfflineData, load_dataset, policy_stats
 from cqnas_lerobot.envs.lerobot_envs import action_bounds, env_processors, make_online_envs
 from cqnas_lerobot.policy import CQNASPolicy
@@ -110,9 +110,10 @@ def build_replay(cfg: CQNASTrainConfig, data: OfflineData, policy: CQNASPolicy) 
     """The dataset's episodes as the offline buffer, beside an empty online one."""
     pcfg = cfg.policy
     offline = data.to_buffer(pcfg.frame_stack, pcfg.action_sequence, pcfg.horizon)
-    if policy.bc is not None:  # the BC prior's proposal at every demo frame, computed once
+    if policy.bc is not None:  # the BC prior's proposals at every demo frame, computed once
         t0 = time.perf_counter()
-        offline.set_proposals(policy.bc.raw_proposals(offline.row_frames()).numpy())
+        for name, values in policy.bc.side_columns(offline.row_frames()).items():
+            offline.set_side(name, values)
         log.info("BC prior %s: proposals for %d demo frames (%.1f s)", pcfg.bc_policy_path,
                  offline.num_frames, time.perf_counter() - t0)  # fmt: skip
     return ReplayMixer(offline, empty_like(offline), cfg.replay_sampling)
@@ -191,10 +192,8 @@ class Trainer(Checkpointing):
     # ------------------------------------------------------------------------------------------ one step
     def update(self) -> dict:
         raw = self.replay.sample(self.cfg.batch_size, self.rng)
-        batch = self.pre(raw)
-        batch[DEMO] = raw[DEMO].to(self.device)  # LeRobot's converters keep only known keys
-        if BC_PROPOSAL in raw:
-            batch[BC_PROPOSAL] = raw[BC_PROPOSAL].to(self.device)
+        batch = self.pre(raw)  # LeRobot's converters drop the layout's other keys: carried around them
+        batch.update({k: raw[k].to(self.device) for k in CARRIED_KEYS if k in raw})
         loss, info = self.model(batch)  # CQNASPolicy.forward (through DDP: gradients averaged over processes)
         self.optimizer.zero_grad(set_to_none=True)
         self.accelerator.backward(loss)

@@ -206,9 +206,9 @@ def test_episode_sampling_weighs_episodes_equally():
 
 
 @pytest.mark.parametrize("S,K,H,final", [(1, 4, 3, False), (3, 5, 2, True)])
-def test_bc_proposals_handed_out_at_the_bootstrap_observation(S, K, H, final):
-    """bc_proposal of item t is the proposal stored for o_{t+H} (clamped into the episode like the observation,
-    reaching a stored final observation), whether appended per episode or set on adopted arrays."""
+def test_side_columns_handed_out_at_the_bootstrap_observation(S, K, H, final):
+    """A side column's entry of item t is the one stored for o_{t+H} (clamped into the episode like the
+    observation, reaching a stored final observation), whether appended per episode or set on adopted arrays."""
     rng = np.random.default_rng(S)
     eps = random_episodes(rng)
     buf = EpisodeBuffer(S, K, H, action_dim=3, state_dim=5, capacity=4)
@@ -219,7 +219,7 @@ def test_bc_proposals_handed_out_at_the_bootstrap_observation(S, K, H, final):
         rows.append(proposals)
         final_frame = {"observation.state": rng.normal(size=5).astype(np.float32)} if final else None
         buf.append_episode(ep["actions"], ep["rewards"], states=ep["states"], final_frame=final_frame,
-                           proposals=proposals)  # fmt: skip
+                           side={"bc_proposal": proposals})  # fmt: skip
     t = buf.sample_indices(64, rng)
     batch = buf.gather(t)
     for i, flat in enumerate(t.tolist()):
@@ -230,7 +230,7 @@ def test_bc_proposals_handed_out_at_the_bootstrap_observation(S, K, H, final):
     adopted = EpisodeBuffer.from_arrays(S, K, H, actions=buf._actions[: buf._n], rewards=buf._rewards[: buf._n],
                                         episode_lengths=np.array(buf._ep_length), demo=np.array(buf._ep_demo),
                                         final_frame=np.array(buf._ep_final), states=buf._states[: buf._n],
-                                        proposals=np.concatenate(rows))  # fmt: skip
+                                        side={"bc_proposal": np.concatenate(rows)})  # fmt: skip
     torch.testing.assert_close(adopted.gather(t)["bc_proposal"], batch["bc_proposal"])
-    with pytest.raises(ValueError, match="give proposals for every episode"):
+    with pytest.raises(ValueError, match=r"side columns \[\] != the buffer's \['bc_proposal'\]"):
         buf.append_episode(eps[0]["actions"], eps[0]["rewards"], states=eps[0]["states"])

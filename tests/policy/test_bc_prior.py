@@ -1,11 +1,13 @@
-"""The BC prior (IBRL-style): the value of a given sequence, the choice between the critic's sequence and the
-BC policy's when acting and in the TD target, the mapping into the critic's action space, and the refusals."""
+"""The BC prior (IBRL-style): the value of a given sequence, the choice among the critic's sequence and the BC
+prior's candidates when acting and in the TD target, the box search, the mapping into the critic's action space,
+and the refusals."""
 
 import pytest
 import torch
 from bc_factory import make_act_folder, make_diffusion_folder, vector_stats
 from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
 from policy_factory import make_batch, make_config
+from torch import Tensor
 
 from cqnas_lerobot import batch_layout as bl
 from cqnas_lerobot.policy import CQNASPolicy, codec, make_cqnas_pre_post_processors
@@ -111,7 +113,7 @@ def test_acting_executes_the_sequence_the_critic_rates_higher(act_dir, stats, pr
     )
     raw_state = torch.rand(4, STATE_DIM) * 2 - 1
     batch = {bl.OBS_STATE: raw_state.clone(), raw_key(bl.OBS_STATE): raw_state}
-    proposal = policy.bc.proposal(batch)  # [N, K, D] in [-1, 1]
+    proposal = policy.bc.proposal(batch)[:, 0]  # [N, K, D] in [-1, 1] (one sample of a deterministic ACT)
     away = torch.where(proposal >= 0, -0.9, 0.9)  # the greedy sequence heads for the other side
     critic = SteeredCritic(
         policy.config.levels, policy.config.bins, away, proposal if prior_rated_higher else away
@@ -134,7 +136,7 @@ def test_bootstrap_target_takes_the_better_candidate(act_dir, stats, prior_rated
         policy.config.levels, policy.config.bins, away, proposal if prior_rated_higher else away
     )
     state = torch.randn(6, STATE_DIM)
-    target, taken = policy.bootstrap_logits(None, state, proposal)
+    target, taken = policy.bootstrap_logits(None, state, proposal[:, None])
     hws = critic.embed(None, state)
     offered = sequence_logits(critic, hws, proposal, policy.level_ids, policy.config.bins)
     assert bool(taken.all()) is prior_rated_higher and bool(taken.any()) is prior_rated_higher
@@ -182,18 +184,142 @@ def test_chunk_shorter_than_the_sequence_is_refused(tmp_path, stats):
         prior_policy(short, stats)
 
 
+def random_critic_policy(act_dir, stats, **kw) -> CQNASPolicy:
+    policy = prior_policy(act_dir, stats, use_distributional=False, use_dueling=False, **kw)
+    torch.manual_seed(11)
+    for critic in (policy.critic, policy.critic_target):  # non-zero heads, online and target different
+        for p in critic.parameters():
+            torch.nn.init.normal_(p, std=0.5)
+    return policy
+
+
+def brute_score(policy, critic, state: Tensor, seq: Tensor) -> float:
+    """One sequence [K, D] at one state [S], scored alone (batch of one)."""
+    hws = critic.embed(None, state[None])
+    out = sequence_logits(critic, hws, seq[None], policy.level_ids, policy.config.bins)
+    return float(sequence_score(out, policy.support, False))
+
+
 @pytest.mark.parametrize("preference", [0.0, 0.01])
-def test_choice_against_brute_force(preference):
-    """The proposal is taken where its score plus the preference beats the critic's own (ties: the own)."""
-    from cqnas_lerobot.policy.sequence_value import choose_proposal
+def test_n_candidates_acting_and_target_are_the_brute_force_best(act_dir, stats, preference):
+    """N candidates (the critic's greedy sequence, 2 BC samples, 3 perturbed copies): acting executes, and the
+    TD target bootstraps, the one a candidate-by-candidate scoring picks (proposals raised by the preference)."""
+    policy = random_critic_policy(act_dir, stats, execution="first_action", bc_perturbations=3,
+                                  bc_perturbation_std=0.3, bc_preference=preference)  # fmt: skip
+    n, k = 6, policy.config.action_sequence
+    proposals = torch.rand(n, 2, k, ACTION_DIM) * 2 - 1
+    state = torch.randn(n, STATE_DIM)
+    torch.manual_seed(5)
+    offered = policy.bc.candidates(proposals)  # [N, 2 + 3, K, D]: the proposals, then the perturbed copies
+    assert offered.shape == (n, 5, k, ACTION_DIM) and torch.equal(offered[:, :2], proposals)
+    assert (offered[:, 2:] - proposals[:, :1]).abs().max() > 0.05
+
+    policy.bc.candidates = lambda p: offered  # these candidates (their noise drawn once) inside the choice
+    target, taken = policy.bootstrap_logits(None, state, proposals)
+    own_idx = policy.greedy_bins(policy.critic, policy.critic.embed(None, state))  # online critic's greedy
+    own = codec.decode(own_idx.movedim(1, 0), policy.config.bins)
+    for i in range(n):
+        scores = [brute_score(policy, policy.critic_target, state[i], own[i])]
+        scores += [brute_score(policy, policy.critic_target, state[i], c) + preference for c in offered[i]]
+        best = max(range(1, 6), key=lambda j: scores[j])
+        pick = best if scores[best] > scores[0] else 0
+        seq = own[i] if pick == 0 else offered[i, pick - 1]
+        hws = policy.critic_target.embed(None, state[i : i + 1])
+        want = sequence_logits(policy.critic_target, hws, seq[None], policy.level_ids, policy.config.bins)
+        torch.testing.assert_close(target[i : i + 1], want)
+        assert bool(taken[i]) is (pick > 0)
+
+    # acting: the acting (target) critic scores its greedy sequence and the same candidates
+    policy.bc.proposal = lambda batch, slot=-1: proposals
+    action = policy.select_action({bl.OBS_STATE: state})
+    hws = policy.critic_target.embed(None, state)
+    own = codec.decode(policy.greedy_bins(policy.critic_target, hws).movedim(1, 0), policy.config.bins)
+    for i in range(n):
+        scores = [brute_score(policy, policy.critic_target, state[i], own[i])]
+        scores += [brute_score(policy, policy.critic_target, state[i], c) + preference for c in offered[i]]
+        best = max(range(1, 6), key=lambda j: scores[j])
+        seq = offered[i, best - 1] if scores[best] > scores[0] else own[i]
+        torch.testing.assert_close(action[i], seq[0])
+
+
+def test_box_search_is_the_level_by_level_best_inside_the_box(act_dir, stats):
+    """The critic's coarse-to-fine search restricted to [p - r, p + r]: at every level, per (step, dimension),
+    the best bin among those meeting the box (checked element by element); the result lies within r (plus
+    half a finest bin) of p."""
+    policy = random_critic_policy(act_dir, stats, bc_box_radius=0.3)
+    cfg, n = policy.config, 5
+    state = torch.randn(n, STATE_DIM)
+    centre = torch.rand(n, cfg.action_sequence, ACTION_DIM) * 2 - 1
+    hws = policy.critic.embed(None, state)
+    low, high = policy.bc.box(centre[:, None])
+    idx = policy.greedy_bins(policy.critic, hws, (low, high))  # [N, L, K, D]
+    prev = torch.zeros_like(centre)
+    for level in range(cfg.levels):
+        with torch.no_grad():
+            out = policy.critic(hws, prev[:, None], policy.level_ids[level : level + 1])
+        q = out[:, 0, ..., 0]  # [N, K, D, B]
+        width = 2.0 / cfg.bins ** (level + 1)
+        for i, kk, d in torch.cartesian_prod(*(torch.arange(s) for s in centre.shape)).tolist():
+            lo = float(prev[i, kk, d]) - width * cfg.bins / 2
+            meets = [b for b in range(cfg.bins)
+                     if lo + (b + 1) * width > float(low[i, kk, d]) and lo + b * width < float(high[i, kk, d])]  # fmt: skip
+            assert int(idx[i, level, kk, d]) == max(meets, key=lambda b: float(q[i, kk, d, b]))
+        prev = codec.level_midpoint(prev, idx[:, level], level, cfg.bins)
+    boxed = codec.decode(idx.movedim(1, 0), cfg.bins)
+    assert ((boxed - centre).abs() <= 0.3 + 1.0 / cfg.bins**cfg.levels + 1e-6).all()
+    assert (boxed - centre).abs().max() > 1e-3  # a search, not the centre itself
+
+
+def test_bc_only_warm_up_executes_the_proposal(act_dir, stats):
+    policy = random_critic_policy(act_dir, stats, execution="first_action")
+    state = torch.rand(4, STATE_DIM) * 2 - 1
+    batch = {bl.OBS_STATE: state.clone(), raw_key(bl.OBS_STATE): state}
+    policy.bc.critic_may_override = False
+    torch.testing.assert_close(
+        policy.select_action(batch), policy.bc.proposal(batch)[:, 0, 0], rtol=0, atol=0
+    )
+    assert policy.bc.pop_share("greedy") == 1.0
+
+
+def test_stochastic_prior_gives_bc_samples_chunks_per_state(stats, tmp_path):
+    """bc_samples=3 with a Diffusion Policy: three different chunks per state, cached per frame as [N, 3, K, D]."""
+    import numpy as np
+
+    folder = make_diffusion_folder(tmp_path / "diffusion3", STATE_DIM, ACTION_DIM, stats, n_action_steps=4)
+    policy = prior_policy(folder, stats, bc_samples=3)
+    frames = {bl.OBS_STATE: np.random.default_rng(0).normal(size=(5, STATE_DIM)).astype(np.float32)}
+    cached = policy.bc.raw_proposals(frames)
+    assert cached.shape == (5, 3, 3, ACTION_DIM)
+    assert (cached[:, 0] - cached[:, 1]).abs().max() > 1e-3  # samples differ
+
+
+@pytest.mark.parametrize("preference", [0.0, 0.01])
+@pytest.mark.parametrize("candidates", [2, 5])
+def test_choice_against_brute_force(preference, candidates):
+    """The best proposal (columns 1..) is taken where its score plus the preference beats the critic's own
+    (column 0; ties: the own), else the critic's own."""
+    from cqnas_lerobot.policy.sequence_value import choose
 
     g = torch.Generator().manual_seed(3)
-    own, proposal = torch.rand(200, generator=g) * 0.05, torch.rand(200, generator=g) * 0.05
-    proposal[:5] = own[:5]  # ties
-    taken = choose_proposal(own, proposal, "argmax", 10.0, preference)
-    expected = [p + preference > o for o, p in zip(own.tolist(), proposal.tolist())]
-    assert taken.tolist() == expected
-    assert (not any(taken[:5].tolist())) if preference == 0 else all(taken[:5].tolist())
+    scores = torch.rand(200, candidates, generator=g) * 0.05
+    scores[:5, 1] = scores[:5, 0] + 0.0  # ties with the critic's own
+    scores[:5, 2:] = -1.0
+    picked = choose(scores, "argmax", 10.0, preference)
+    for row, pick in zip(scores.tolist(), picked.tolist(), strict=True):
+        best = max(range(1, candidates), key=lambda j: row[j])
+        assert pick == (best if row[best] + preference > row[0] else 0)
+    assert (not any(picked[:5].tolist())) if preference == 0 else all(p == 1 for p in picked[:5].tolist())
+
+
+def test_softmax_choice_draws_in_proportion():
+    """ "softmax": each candidate is drawn with probability softmax(beta * (scores + preference on proposals))."""
+    from cqnas_lerobot.policy.sequence_value import choose
+
+    torch.manual_seed(0)
+    scores = torch.tensor([[0.0, 0.1, -0.1]]).expand(40_000, 3)
+    counts = torch.bincount(choose(scores, "softmax", 10.0, 0.05), minlength=3).float() / 40_000
+    expected = torch.softmax(10.0 * torch.tensor([0.0, 0.15, -0.05]), 0)
+    torch.testing.assert_close(counts, expected, atol=0.01, rtol=0)
 
 
 def test_hybrid_pulled_by_hub_id_brings_its_bc_policy(act_dir, stats, tmp_path, monkeypatch):
@@ -238,8 +364,8 @@ def test_diffusion_policy_proposes_as_lerobot_samples_it(stats, tmp_path):
     torch.manual_seed(7)
     with torch.no_grad():
         chunk = policy.bc.prior.postprocessor(diffusion.predict_action_chunk(batch))
-    assert proposal.shape == (5, 3, ACTION_DIM)
-    torch.testing.assert_close(proposal, policy.bc.to_critic(chunk))
+    assert proposal.shape == (5, 1, 3, ACTION_DIM)  # [B, samples, K, D]
+    torch.testing.assert_close(proposal[:, 0], policy.bc.to_critic(chunk))
 
     policy.save_pretrained(tmp_path / "export")
     again = CQNASPolicy.from_pretrained(tmp_path / "export")

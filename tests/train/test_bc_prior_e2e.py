@@ -42,9 +42,9 @@ def test_act_prior_trains_exports_and_runs_under_lerobot_eval(reach_state_datase
     offline = trainer.replay.offline
     # every demo row has the ACT's first K actions, computed once at load (the target looks them up)
     expected = trainer.policy.bc.raw_proposals(offline.row_frames())
-    torch.testing.assert_close(torch.from_numpy(offline._proposals), expected)
+    torch.testing.assert_close(torch.from_numpy(offline.side_columns[BC_PROPOSAL]), expected)
     raw = trainer.replay.sample(8, np.random.default_rng(0))
-    assert raw[BC_PROPOSAL].shape == (16, 4, 4)
+    assert raw[BC_PROPOSAL].shape == (16, 1, 4, 4)  # [batch, samples, K, D]
     # lerobot-train's batches carry no stored proposal: it is proposed from o_{t+H}, the same numbers
     pre = trainer.pre({k: v for k, v in raw.items() if k != BC_PROPOSAL})
     slot = policy.frame_stack - 1 + policy.horizon
@@ -54,7 +54,7 @@ def test_act_prior_trains_exports_and_runs_under_lerobot_eval(reach_state_datase
     online = trainer.replay.online
     assert online.num_episodes >= 1  # its rows (frames and the final observation) have theirs too
     expected = trainer.policy.bc.raw_proposals(online.row_frames())
-    torch.testing.assert_close(torch.from_numpy(online._proposals[: online._n]), expected)
+    torch.testing.assert_close(torch.from_numpy(online.side_columns[BC_PROPOSAL]), expected)
 
     export = Path(summary["policy_dir"])
     assert (export / BC_FOLDER / "model.safetensors").is_file() and (
