@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 
 from cqnas_lerobot.cli_errors import UserError
+from cqnas_lerobot.disk_errors import OutputWriteError, fix_for, write_failure
 
 LOCK_NAME = ".cqnas.lock"
 NO_LOCKS = (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL)
@@ -74,8 +75,22 @@ class FolderLock:
         return self._file is not None
 
     def acquire(self) -> FolderLock:
+        """Hold the folder; a folder that cannot be written (read-only, full) is refused in one line here,
+        before any work, since the lock file is the first thing written."""
         if self.held:
             return self
+        try:
+            return self._acquire()
+        except OSError as err:
+            if (failure := write_failure(err)) is None:
+                raise
+            reason = failure[0]
+            raise OutputWriteError(
+                f"{self.flag}={self.folder} cannot be written ({reason}: {failure[1] or self.path}): "
+                f"{fix_for(reason)}, or choose another {self.flag}"
+            ) from err
+
+    def _acquire(self) -> FolderLock:
         self._make_parents()
         try:
             for _ in range(10):  # a holder that releases deletes the file: lock the new one then

@@ -61,9 +61,38 @@ def progress_to_continue(root: Path, config: dict) -> dict | None:
     return progress
 
 
+ONE_FILE_MB = 1e-9  # the writer's file-size limit: every episode starts new files
+SIZE_KEYS = ("data_files_size_in_mb", "video_files_size_in_mb")
+
+
 def one_file_per_episode(ds) -> None:
     """Every episode starts new data, metadata and video files (no file is appended to after it was closed)."""
-    ds.meta.update_chunk_settings(data_files_size_in_mb=1e-9, video_files_size_in_mb=1e-9)
+    ds.meta.update_chunk_settings(data_files_size_in_mb=ONE_FILE_MB, video_files_size_in_mb=ONE_FILE_MB)
+
+
+def lerobot_file_sizes(settings: dict) -> dict:
+    """The chunk settings a dataset should record: its own, except the writer's one-file-per-episode limit
+    (what a dataset this writer left unfinished carries), which becomes LeRobot's default."""
+    from lerobot.datasets.utils import DEFAULT_DATA_FILE_SIZE_IN_MB, DEFAULT_VIDEO_FILE_SIZE_IN_MB
+
+    defaults = dict(
+        zip(SIZE_KEYS, (DEFAULT_DATA_FILE_SIZE_IN_MB, DEFAULT_VIDEO_FILE_SIZE_IN_MB), strict=True)
+    )
+    return {k: defaults[k] if k in defaults and (v is None or v <= 1e-6) else v for k, v in settings.items()}
+
+
+def record_file_sizes(root: Path, settings: dict) -> None:
+    """meta/info.json says LeRobot's file sizes (`settings`), not the writer's limit, after every episode: a
+    dataset killed or stopped before it is finished reads like a finished one (the writer keeps its limit in
+    memory, so the next episode still starts new files)."""
+    info_path = Path(root) / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    if all(info.get(k) == settings[k] for k in SIZE_KEYS if k in settings):
+        return
+    info.update({k: settings[k] for k in SIZE_KEYS if k in settings})
+    tmp = info_path.with_name(info_path.name + ".tmp")
+    tmp.write_text(json.dumps(info, indent=4))
+    os.replace(tmp, info_path)
 
 
 def close_episode_files(ds) -> None:

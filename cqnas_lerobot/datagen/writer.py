@@ -143,7 +143,7 @@ def _write(
 
     ds, episodes, attempts = _open_dataset(cfg, source, root, progress)
     max_attempts = cfg.attempt_limit
-    chunk_settings = ds.meta.get_chunk_settings()
+    chunk_settings = resume.lerobot_file_sizes(ds.meta.get_chunk_settings())  # not the limit set below
     resume.one_file_per_episode(ds)
     t0 = time.time()
     with StopFlag() as stop:
@@ -162,6 +162,7 @@ def _write(
                 ds.save_episode()
                 episodes.append({"seed": seed, **record})
                 resume.close_episode_files(ds)  # complete on disk now, so a kill -9 keeps it
+                resume.record_file_sizes(root, chunk_settings)
                 resume.write_progress(root, config, episodes, attempts, complete=False)
                 bar.update(1)
                 bar.set_postfix(success=f"{np.mean([e['success'] for e in episodes]):.2f}")
@@ -171,8 +172,8 @@ def _write(
             if ds.has_pending_frames():
                 ds.clear_episode_buffer()
             done = (len(episodes) >= cfg.num_episodes or attempts >= max_attempts) and not interrupted
-            if done:
-                ds.meta.update_chunk_settings(**chunk_settings)  # LeRobot's file sizes for later writers
+            if sys.exc_info()[0] is None:  # finished or stopped: LeRobot's file sizes for later writers
+                ds.meta.update_chunk_settings(**chunk_settings)
             ds.finalize()
             if episodes and sys.exc_info()[0] is None:
                 resume.write_progress(root, config, episodes, attempts, complete=done)

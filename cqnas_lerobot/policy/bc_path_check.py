@@ -84,14 +84,15 @@ def check_bc_policy_path(path: str) -> None:
             f"{FLAG}={path} is a file, not a policy folder: point it at the folder holding config.json and "
             f"model.safetensors"
         )
-    if not looks_like_hub_id(path):
+    # "outputs/act" is a hub id by its form; with a folder "outputs" here it is a local path that is missing
+    if not looks_like_hub_id(path) or local.parent.is_dir() and local.parent != Path("."):
         raise ValueError(
             f"{FLAG}={path} does not exist (a local path, resolved from {Path.cwd()}): check the path (a "
             f"lerobot-train run keeps its policy in <output_dir>/checkpoints/last/pretrained_model)"
         )
     if offline_mode() and not _in_hub_cache(path):
         raise ValueError(
-            f"{FLAG}={path}: no local folder of that name, and as a hub id it is not in the local hub cache "
+            f"{FLAG}={path}: no such local folder (from {Path.cwd()}), and as a hub id it is not in the local hub cache "
             f"while offline mode is on (HF_HUB_OFFLINE=1): unset HF_HUB_OFFLINE to download it, fetch it first "
             f"(`hf download {path}`, online), or pass a local policy folder"
         )

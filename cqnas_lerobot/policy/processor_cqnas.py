@@ -22,6 +22,7 @@ from lerobot.processor.factory import make_policy_processor_pipelines
 from cqnas_lerobot import batch_layout
 from cqnas_lerobot.policy.bc_prior import KeepRawObservationStep
 from cqnas_lerobot.policy.configuration_cqnas import CQNASConfig
+from cqnas_lerobot.policy.observation_check import CheckObservationShapesStep
 
 
 @ProcessorStepRegistry.register("cqnas_image_resize")
@@ -86,7 +87,7 @@ def make_cqnas_pre_post_processors(
     PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
     PolicyProcessorPipeline[PolicyAction, PolicyAction],
 ]:
-    """Pre: rename -> batch dim -> device -> (a BC prior: raw copies of the observation) -> resize cameras
+    """Pre: rename -> batch dim -> device -> check the observation's keys and shapes -> (a BC prior: raw copies of the observation) -> resize cameras
     -> normalise (state z-score, action to [-1, 1]). Post: unnormalise the action -> cpu. Action min/max are
     widened by `config.action_margin` first."""
     stats = widen_action_stats(dataset_stats, config.action_margin)
@@ -97,6 +98,7 @@ def make_cqnas_pre_post_processors(
             RenameObservationsProcessorStep(rename_map={}),
             AddBatchDimensionProcessorStep(),
             DeviceProcessorStep(device=config.device),
+            CheckObservationShapesStep(features=dict(config.input_features)),  # lerobot-eval's envs too
             *raw,
             ImageResizeProcessorStep(size=config.image_size),
             NormalizerProcessorStep(features=features, norm_map=config.normalization_mapping, stats=stats),

@@ -27,7 +27,9 @@ import numpy as np
 from lerobot.optim.optimizers import load_optimizer_state, save_optimizer_state
 from lerobot.utils.random_utils import load_rng_state, save_rng_state
 
+from cqnas_lerobot.disk_errors import OutputWriteError, fix_for, write_failure
 from cqnas_lerobot.train import checkpoint_manifest as manifest
+from cqnas_lerobot.train.config_file import promote_pending
 
 PRETRAINED_DIR = "pretrained_model"
 TRAINING_STATE_DIR = "training_state"
@@ -71,16 +73,22 @@ def save_checkpoint(
     keep: int = 0,
 ) -> Path:
     root = Path(run_dir) / "checkpoints"
-    root.mkdir(parents=True, exist_ok=True)
     final, tmp = root / tag, root / f".tmp-{tag}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    pretrained = tmp / PRETRAINED_DIR
-    policy.save_pretrained(pretrained)
-    preprocessor.save_pretrained(pretrained)
-    postprocessor.save_pretrained(pretrained)
-    write_training_state(tmp / TRAINING_STATE_DIR, optimizer, state, np_rng.bit_generator.state)
-    np.savez(tmp / BUFFER_FILE, **buffer_arrays)
-    manifest.write_manifest(tmp)  # last: the folder is a checkpoint only once every file is in it
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+        pretrained = tmp / PRETRAINED_DIR
+        policy.save_pretrained(pretrained)
+        preprocessor.save_pretrained(pretrained)
+        postprocessor.save_pretrained(pretrained)
+        write_training_state(tmp / TRAINING_STATE_DIR, optimizer, state, np_rng.bit_generator.state)
+        np.savez(tmp / BUFFER_FILE, **buffer_arrays)
+        manifest.write_manifest(tmp)  # last: the folder is a checkpoint only once every file is in it
+    except Exception as err:
+        if (failure := write_failure(err)) is None:
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)  # the partial folder: it would only take space
+        raise refused_write(run_dir, f"checkpoint {tag} in {root}", failure[0]) from err
     replaced = root / f".deleting-{tag}"
     if final.exists():  # the same counters saved again: out of the way first, deleted once replaced
         shutil.rmtree(replaced, ignore_errors=True)
@@ -88,9 +96,26 @@ def save_checkpoint(
     os.replace(tmp, final)
     shutil.rmtree(replaced, ignore_errors=True)
     point_last_at(root, tag)
+    promote_pending(run_dir)  # a resume's new config is the record once the resumed run has saved
     if keep:
         prune_checkpoints(root, keep)
     return final
+
+
+def refused_write(run_dir: Path, what: str, reason: str) -> OutputWriteError:
+    """One line: what could not be written and why, that the run is resumable, and the command."""
+    run_dir = Path(run_dir)
+    newest = latest_checkpoint(run_dir)
+    goes_on = (
+        f"it goes on from {newest.name}"
+        if newest is not None
+        else "no checkpoint yet: add --allow_fresh_start=true"
+    )
+    return OutputWriteError(
+        f"could not write {what} ({reason}): {fix_for(reason)} (or move the run with its train_config.json), "
+        f"then continue with `cqnas-train --config_path={run_dir / 'train_config.json'} --resume=true` "
+        f"({goes_on})"
+    )
 
 
 def point_last_at(root: Path, tag: str) -> None:

@@ -17,8 +17,11 @@ from lerobot.utils.import_utils import register_third_party_plugins
 from lerobot.utils.random_utils import set_seed
 
 from cqnas_lerobot.cli_errors import SETUP_ERRORS, UserError, run_reporting
+from cqnas_lerobot.disk_errors import write_failure
 from cqnas_lerobot.run_lock import FolderLock, NoLock
+from cqnas_lerobot.train.checkpoint import refused_write
 from cqnas_lerobot.train.cli_args import parse_train_config
+from cqnas_lerobot.train.cli_checks import check_config_file, one_line_usage_errors, resume_the_copy
 from cqnas_lerobot.train.config import CQNASTrainConfig
 from cqnas_lerobot.train.stopping import (
     handle_stop_signals,
@@ -69,6 +72,29 @@ def train(cfg: CQNASTrainConfig) -> dict:
     return summary
 
 
+def parse_command_line() -> CQNASTrainConfig:
+    """The config from sys.argv; a flag argparse rejects, or a --config_path that is not valid JSON, is one
+    line (cli_checks.py); a copied run folder resumed through its own train_config.json resumes itself."""
+    argv = sys.argv[1:]
+    check_config_file(argv)
+    with one_line_usage_errors(PROG):
+        cfg = parse_train_config(argv)
+    resume_the_copy(cfg, argv, PROG)
+    return cfg
+
+
+def run_reporting_refused_writes(trainer: Trainer) -> dict:
+    """`trainer.run()`; a write the disk refuses (full, read-only) becomes one line naming the file or the
+    run folder, with the command that continues the run (its checkpoints are complete or absent)."""
+    try:
+        return trainer.run()
+    except Exception as exc:
+        if isinstance(exc, UserError) or (failure := write_failure(exc)) is None:
+            raise
+        where = failure[1] or f"in {trainer.run_dir}"
+        raise refused_write(trainer.run_dir, where, failure[0]) from exc
+
+
 def main() -> None:
     """Bad input ends with one line naming the field and the fix (the last line printed, exit code 1);
     a failure inside training keeps its traceback (a bug), unless it is a UserError (e.g. the hub push).
@@ -77,10 +103,10 @@ def main() -> None:
     trainer = None
     with handle_stop_signals():
         try:
-            cfg = run_reporting(parse_train_config, PROG, SETUP_ERRORS)
+            cfg = run_reporting(parse_command_line, PROG, SETUP_ERRORS)
             trainer = run_reporting(lambda: prepare(cfg), PROG, SETUP_ERRORS)
             with trainer.run_lock, stops_at_consistent_points():  # a stop waits for a consistent point
-                summary = run_reporting(trainer.run, PROG, (UserError,))
+                summary = run_reporting(lambda: run_reporting_refused_writes(trainer), PROG, (UserError,))
         except Exception as exc:
             if stop_signal() is None:  # a bug: its traceback
                 raise

@@ -121,14 +121,26 @@ class OneLineFormatter(SimpleHelpFormatter):
         return f"  {invocation:<{self.COLUMN}}  {text}".rstrip() + "\n"
 
 
-def print_scoped_help(config_class: type, cli_args: Sequence[str], epilog: str = "") -> None:
-    """LeRobot's scoped help (only the chosen `--policy.type` / `--env.type` listed), one line per option."""
-    parser = SuppressingArgumentParser(formatter_class=OneLineFormatter, usage=USAGE, epilog=epilog)
-    parser.add_argument(
-        "--config_path", type=str, help="a JSON / YAML config: a preset, or a run's train_config.json"
-    )
+CONFIG_PATH_HELP = "a JSON / YAML config: a preset, or a run's train_config.json"
+
+
+def print_scoped_help(
+    config_class: type,
+    cli_args: Sequence[str],
+    epilog: str = "",
+    usage: str = USAGE,
+    config_help: str = CONFIG_PATH_HELP,
+) -> None:
+    """LeRobot's scoped help (only the chosen `--policy.type` / `--env.type` listed), one line per option.
+    draccus's `--<group> FILE` options ("Config file for dataset": a group read from its own file) are left
+    out: they read like a second `--dataset` beside the `--dataset.*` options."""
+    parser = SuppressingArgumentParser(formatter_class=OneLineFormatter, usage=usage, epilog=epilog)
+    parser.add_argument("--config_path", type=str, help=config_help)
     with one_line_field_docs():
         lerobot_parser._register_scoped_actions(DataclassWrapper(config_class), parser, list(cli_args))
+    for action in parser._actions:
+        if (action.help or "").startswith("Config file for"):
+            action.help = argparse.SUPPRESS
     seen = set()
     for group in parser._action_groups:  # one sentence each, said once (None: no empty line either)
         description = (group.description or "").strip()

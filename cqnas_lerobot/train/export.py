@@ -43,10 +43,45 @@ lerobot-eval --policy.path=<this repo or folder> --env.type=cqnas_metaworld --en
 """
 
 
-def export_policy(out_dir: Path, policy, preprocessor, postprocessor, train_cfg, summary: dict) -> Path:
-    """Write the policy folder atomically (temporary folder, then rename)."""
+COMPLETE_MARKER = "README.md"  # the model card: the last file an export writes
+
+
+def export_paths(out_dir: Path) -> tuple[Path, Path]:
+    """(the new export being written, the previous export set aside while the new one is put in place)."""
     out_dir = Path(out_dir)
-    tmp = out_dir.with_name(f".tmp-{out_dir.name}")
+    return out_dir.with_name(f".tmp-{out_dir.name}"), out_dir.with_name(f".old-{out_dir.name}")
+
+
+def repair_export(out_dir: Path) -> list[str]:
+    """Put right what a kill during `export_policy` left (its two renames are not one step): a missing
+    policy/ gets the complete new export if there is one, else the previous one set aside; then what is
+    superseded (the set-aside previous export, an incomplete new one) is deleted. Returns what was done."""
+    out_dir = Path(out_dir)
+    tmp, old = export_paths(out_dir)
+    done = []
+    if not out_dir.exists():
+        if (tmp / COMPLETE_MARKER).is_file():
+            os.replace(tmp, out_dir)
+            done.append(f"{out_dir} was missing (a stop while the export was replaced): put the complete new "
+                        f"export {tmp.name}/ in its place")  # fmt: skip
+        elif old.is_dir():
+            os.replace(old, out_dir)
+            done.append(f"{out_dir} was missing (a stop while the export was replaced): put the previous "
+                        f"export back from {old.name}/")  # fmt: skip
+    for leftover, what in ((old, "the previous export"), (tmp, "an unfinished export")):
+        if leftover.exists() and out_dir.exists():
+            shutil.rmtree(leftover, ignore_errors=True)
+            done.append(f"deleted {leftover} ({what}, left by a stop during the export)")
+    return done
+
+
+def export_policy(out_dir: Path, policy, preprocessor, postprocessor, train_cfg, summary: dict) -> Path:
+    """Write the policy folder, never leaving the run without one: the new export is written in a hidden
+    folder, the previous one renamed aside, the new one renamed into place, and only then the previous one
+    deleted (a kill in between leaves both, which `repair_export` sorts out at the next start)."""
+    out_dir = Path(out_dir)
+    repair_export(out_dir)
+    tmp, old = export_paths(out_dir)
     shutil.rmtree(tmp, ignore_errors=True)
     policy.save_pretrained(tmp)
     preprocessor.save_pretrained(tmp)
@@ -54,9 +89,11 @@ def export_policy(out_dir: Path, policy, preprocessor, postprocessor, train_cfg,
     with open(tmp / "train_config.json", "w") as f, draccus.config_type("json"):
         draccus.dump(train_cfg, f, indent=2)
     (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
-    (tmp / "README.md").write_text(CARD.format(**summary))
-    shutil.rmtree(out_dir, ignore_errors=True)
+    (tmp / COMPLETE_MARKER).write_text(CARD.format(**summary))  # last: the export is complete
+    if out_dir.exists():
+        os.replace(out_dir, old)
     os.replace(tmp, out_dir)
+    shutil.rmtree(old, ignore_errors=True)
     return out_dir
 
 

@@ -13,12 +13,18 @@ earlier run left is moved to <run>/before_fresh_start_<time>/.
 from __future__ import annotations
 
 import datetime as dt
+import json
 import os
+import sys
 from pathlib import Path
+
+import draccus
 
 from cqnas_lerobot.cli_errors import UserError
 from cqnas_lerobot.train import checkpoint as ckpt
 from cqnas_lerobot.train import checkpoint_legacy as legacy
+from cqnas_lerobot.train.config_file import TRAIN_CONFIG_NAME
+from cqnas_lerobot.train.export import repair_export
 
 DAMAGED_DIR = "damaged_checkpoints"
 # What cqnas-train writes in a run folder (train_config.json is config.TRAIN_CONFIG_NAME): a fresh start
@@ -37,9 +43,97 @@ def final_eval(state: dict, phase: str) -> dict | None:
     return next((e for e in state["evals"] if e["phase"] == phase and e.get("final")), None)
 
 
-def check_resume(cfg) -> None:
-    """Refuse (one line, UserError) a resume without a checkpoint or with a budget the checkpoint has passed."""
+# The policy options that shape the weights or what they mean: a resume must keep the checkpoint's values
+# (else load_state_dict fails after the whole setup, or loads weights whose outputs mean something else).
+ARCHITECTURE = (
+    "frame_stack", "action_sequence", "levels", "bins", "atoms", "v_min", "v_max", "use_distributional",
+    "use_dueling", "feature_dim", "hidden_dim", "image_mlp_layers", "image_size", "critic",
+)  # fmt: skip
+# The dataset options that change which frames the replay holds or how they are labelled: a resume that
+# changed them would go on training on other data while train_config.json recorded the new one for the run.
+DATA_OPTIONS = (
+    "episodes", "camera_keys", "state_key", "action_key", "reward_key", "success_key", "success_from",
+    "success_episodes", "success_threshold", "reward_from", "action_margin", "rescale_actions", "image_size",
+)  # fmt: skip
+
+
+def _canonical(value) -> str:
+    """JSON text with every number as a float (a recorded 32 and a parsed 32.0 are the same value)."""
+    return json.dumps(json.loads(json.dumps(value, default=str), parse_int=float), sort_keys=True)
+
+
+def _same(a, b) -> bool:
+    return _canonical(a) == _canonical(b)
+
+
+def _flag(prefix: str, name: str, value) -> str:
+    return f"--{prefix}.{name}={json.dumps(value, default=str).replace(' ', '')}"
+
+
+def architecture_changes(checkpoint: Path, policy_cfg) -> list[tuple[str, object, object]]:
+    """(field, the checkpoint's value, the requested one) for each architecture option that differs."""
+    config = checkpoint / ckpt.PRETRAINED_DIR / "config.json"
+    try:
+        saved = json.loads(config.read_text())
+    except (OSError, ValueError):
+        return []  # the restore names an unreadable checkpoint itself
+    requested = draccus.encode(policy_cfg)
+    return [
+        (k, saved[k], requested.get(k))
+        for k in ARCHITECTURE
+        if k in saved and not _same(saved[k], requested.get(k))
+    ]
+
+
+def data_changes(run_dir: Path, dataset_cfg) -> list[tuple[str, object, object]]:
+    """(field, the recorded value, the requested one) for each data-changing dataset option that differs
+    from the run's train_config.json (nothing when it cannot be read: the checkpoint decides then)."""
+    try:
+        recorded = json.loads((Path(run_dir) / TRAIN_CONFIG_NAME).read_text()).get("dataset") or {}
+    except (OSError, ValueError, AttributeError):
+        return []
+    requested = draccus.encode(dataset_cfg)
+    return [
+        (k, recorded[k], requested.get(k))
+        for k in DATA_OPTIONS
+        if k in recorded and not _same(recorded[k], requested.get(k))
+    ]
+
+
+def check_same_run(cfg, last: Path) -> None:
+    """A resume continues the run it finds: the same network (the checkpoint's config.json, compared before
+    any weight is read) and the same data (the run's train_config.json)."""
     out = Path(cfg.output_dir)
+    if changes := architecture_changes(last, cfg.policy):
+        asked = ", ".join(_flag("policy", k, new) for k, _, new in changes)
+        has = ", ".join(_flag("policy", k, old) for k, old, _ in changes)
+        raise UserError(
+            f"--resume=true with {asked}, but checkpoint {last.name} holds a network built with {has} "
+            f"({last / ckpt.PRETRAINED_DIR / 'config.json'}): resume with the run's values (drop those flags), "
+            f"or start a new run in another --output_dir (from this one's export: --policy.path={out / 'policy'})"
+        )
+    if changes := data_changes(out, cfg.dataset):
+        asked = ", ".join(_flag("dataset", k, new) for k, _, new in changes)
+        has = ", ".join(_flag("dataset", k, old) for k, old, _ in changes)
+        raise UserError(
+            f"--resume=true with {asked}, but the run was trained with {has} ({out / TRAIN_CONFIG_NAME}): a "
+            f"resume goes on with the same demonstrations; resume with the run's values (drop those flags), or "
+            f"train on the new selection in another --output_dir (from this run's export: --policy.path="
+            f"{out / 'policy'})"
+        )
+
+
+def repair_run_folder(out: Path, prog: str = "cqnas-train") -> None:
+    """What a kill during the export left is put right, and said (export.repair_export)."""
+    for line in repair_export(Path(out) / "policy"):
+        print(f"{prog}: {line}", file=sys.stderr, flush=True)
+
+
+def check_resume(cfg) -> None:
+    """Refuse (one line, UserError) a resume without a checkpoint, with a budget the checkpoint has passed,
+    or with another network or dataset selection than the run's. A kill during the export is repaired first."""
+    out = Path(cfg.output_dir)
+    repair_run_folder(out)
     last, skipped = ckpt.newest_usable(out)
     if last is None:
         if cfg.allow_fresh_start:
@@ -55,6 +149,7 @@ def check_resume(cfg) -> None:
             f"stopped before its first save): check --output_dir / --config_path, or add "
             f"--allow_fresh_start=true to start this run from scratch in {out}"
         )
+    check_same_run(cfg, last)
     if ckpt.is_legacy(last):
         if not cfg.trust_checkpoint:
             raise UserError(legacy.refusal(last))

@@ -19,6 +19,8 @@ import threading
 
 from tqdm import tqdm
 
+from cqnas_lerobot.disk_errors import write_failure
+
 log = logging.getLogger("cqnas-train")
 
 EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}  # the shell's 128 + signal number
@@ -122,7 +124,8 @@ def checkpoint_on_error(phase):
             return phase(self, *args, **kwargs)
         except (Exception, KeyboardInterrupt) as exc:
             close_progress_bars()
-            self.save_after_error(exc)
+            if write_failure(exc) is None:  # a full or read-only disk would refuse this save too
+                self.save_after_error(exc)
             raise
 
     return run_phase

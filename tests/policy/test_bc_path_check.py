@@ -50,6 +50,14 @@ def test_a_missing_local_folder_does_not_exist(tmp_path):
     assert "does not exist" in text and "hub" not in text
 
 
+def test_a_missing_folder_under_an_existing_one_is_no_hub_id(monkeypatch, tmp_path):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    (tmp_path / "outputs").mkdir()
+    text = refusal("outputs/act")  # a hub id by its form, but "outputs" is a folder here
+    assert "does not exist" in text and "hub" not in text
+
+
 def test_a_folder_without_config(tmp_path):
     (tmp_path / "empty").mkdir()
     assert "without config.json" in refusal(tmp_path / "empty")

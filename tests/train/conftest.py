@@ -1,5 +1,3 @@
-import logging
-
 import pytest
 
 from cqnas_lerobot.data.dataset_config import DatasetConfig
@@ -25,16 +23,3 @@ def reach_state_dataset(tmp_path_factory) -> DatasetConfig:
         )
     )
     return dataset
-
-
-@pytest.fixture
-def fresh_logging():
-    """The root logger as a new cqnas-train process finds it: an earlier test's Trainer (LeRobot's
-    init_logging) left a handler on that test's closed captured stderr, and the level at NOTSET."""
-    root = logging.getLogger()
-    handlers, level = root.handlers[:], root.level
-    root.handlers.clear()
-    root.setLevel(logging.WARNING)
-    yield
-    root.handlers[:] = handlers
-    root.setLevel(level)

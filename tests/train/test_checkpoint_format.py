@@ -68,7 +68,6 @@ class CreatesAFile:
         return open, (self.path, "w")
 
 
-@pytest.mark.usefixtures("fresh_logging")
 @pytest.mark.parametrize("trust", [False, True], ids=["default", "trust_checkpoint"])
 def test_a_pickle_that_would_run_code_is_not_run(reach_state_dataset, tmp_path, monkeypatch, capfd, trust):
     out, marker = tmp_path / "run", tmp_path / "pwned"
@@ -112,7 +111,6 @@ def to_legacy_format(folder: Path, trainer) -> None:
     (folder / MANIFEST_FILE).unlink()
 
 
-@pytest.mark.usefixtures("fresh_logging")
 def test_an_old_checkpoint_is_converted_once_when_trusted_and_resumes_exactly(
     reach_state_dataset, tmp_path, monkeypatch, capfd
 ):

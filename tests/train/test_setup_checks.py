@@ -48,7 +48,6 @@ def last_line(text: str) -> str:
         ("--dataset.image_size=0", "DatasetConfig.image_size=0 must be >= 1"),
     ],
 )
-@pytest.mark.usefixtures("fresh_logging")
 def test_numeric_flags_are_refused_before_a_run_folder_exists(monkeypatch, capsys, tmp_path, flag, reason):
     """--log_freq=0 divided by zero after update 1, in a run folder that then blocked the rerun."""
     run = tmp_path / "run"

@@ -40,7 +40,6 @@ def non_empty(text: str) -> list[str]:
     return [line for line in text.splitlines() if line.strip()]
 
 
-@pytest.mark.usefixtures("fresh_logging")
 def test_a_stop_between_the_updates_of_an_env_step_resumes_to_80_updates(
     reach_state_dataset, tmp_path, monkeypatch, capfd
 ):
