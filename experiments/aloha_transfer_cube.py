@@ -63,9 +63,9 @@ def train(args, run: Run, run_dir: Path) -> dict:
 def eval_export_in_lerobot_aloha(args, run: Run, run_dir: Path) -> dict:
     online = Run("aloha_pixels", METHODS[0], run.task, run.seed, obs=run.obs, noise=run.noise)
     trained = json.loads(common.run_paths(args.out, online)[0].read_text())
-    train_cfg = json.loads((Path(trained["policy_dir"]) / "train_config.json").read_text())
+    train_cfg = json.loads((common.resolve(trained["policy_dir"]) / "train_config.json").read_text())
     options = {
-        "policy.path": trained["policy_dir"], "policy.device": "cpu", "env.type": "aloha",
+        "policy.path": common.resolve(trained["policy_dir"]), "policy.device": "cpu", "env.type": "aloha",
         "env.task": "AlohaTransferCube-v0", "env.episode_length": train_cfg["env"]["episode_length"],
         "eval.n_episodes": args.lerobot_aloha_episodes,
         "eval.batch_size": 1, "eval.use_async_envs": False, "seed": common.EVAL_SEED,

@@ -91,13 +91,17 @@ def main(argv: list[str] | None = None) -> dict:
     # the summary covers every committed record, not only this launch's noises (a one-cell launch must not
     # drop the other noise's tables from summary.md): the campaign's noises, then any other level on disk (this
     # launch's among them, its records now written)
-    on_disk = sorted(p.parent.name for p in args.records.glob("*/runs"))
-    records = {
-        noise: [r for _, r in common.run_records(args.records / noise)]
+    return report(load_records(args.records), args.records)
+
+
+def load_records(records_dir: Path) -> dict[str, list[dict]]:
+    """{noise: its records} of every noise level with runs/ under records_dir, the campaign's first."""
+    on_disk = sorted(p.parent.name for p in Path(records_dir).glob("*/runs"))
+    return {
+        noise: [r for _, r in common.run_records(Path(records_dir) / noise)]
         for noise in dict.fromkeys([*NOISES, *on_disk])
         if noise in on_disk
     }
-    return report(records, args.records)
 
 
 # ----------------------------------------------------------------------------------------------- report
@@ -110,22 +114,40 @@ def _scores(records: list[dict], method: str, task: str) -> np.ndarray:
     return np.array([r["final_success"] for r in records if r["method"] == method and r["task"] == task])
 
 
+def _seeds(records: list[dict], method: str, task: str) -> list[int]:
+    return sorted(r["seed"] for r in records if r["method"] == method and r["task"] == task)
+
+
 def comparisons(records: list[dict], task: str) -> list[dict]:
-    """CQN-AS - reference: IQM difference [95% CI] and probability of improvement [95% CI], one task."""
-    from cqnas_lerobot.stats import iqm_difference_ci, probability_of_improvement_ci
+    """CQN-AS - reference: IQM difference [95% CI] and probability of improvement [95% CI], one task, where
+    both hold the same seeds; other pairs are listed with their seed counts and no interval (`iqm_diff` None)."""
+    from experiments.common.stats import improvement_interval, iqm_difference_interval
 
     rows = []
     for a, b in COMPARISONS:
         sa, sb = _scores(records, a, task), _scores(records, b, task)
         if len(sa) and len(sb):
-            rows.append({"task": task, "a": a, "b": b, "n": (len(sa), len(sb)),
-                         "iqm_diff": iqm_difference_ci(sa, sb), "p_improve": probability_of_improvement_ci(sa, sb)})  # fmt: skip
+            same = _seeds(records, a, task) == _seeds(records, b, task)
+            rows.append({"task": task, "a": a, "b": b, "n": (len(sa), len(sb)), "same_seeds": same,
+                         "iqm_diff": iqm_difference_interval(sa, sb) if same else None,
+                         "p_improve": improvement_interval(sa, sb) if same else None})  # fmt: skip
     return rows
+
+
+def _unequal(records: list[dict], a: str, b: str, task: str) -> str:
+    sa, sb = _seeds(records, a, task), _seeds(records, b, task)
+    return f"not compared: seeds {_seed_list(sa)} vs {_seed_list(sb)}"
+
+
+def _seed_list(seeds: list[int]) -> str:
+    if seeds and seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 2:
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ", ".join(map(str, seeds))
 
 
 def curves(records: list[dict], task: str) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """{method: (env steps, IQM success, 95% CI [2, steps])} over the seeds that reached each step."""
-    from cqnas_lerobot.stats import stratified_bootstrap_ci
+    from experiments.common.stats import iqm_interval
 
     out = {}
     for method in dict.fromkeys(r["method"] for r in records if r["task"] == task):
@@ -137,7 +159,7 @@ def curves(records: list[dict], task: str) -> dict[str, tuple[np.ndarray, np.nda
         steps = np.array(sorted(by_step))
         if len(steps) == 0:
             continue
-        est = np.array([stratified_bootstrap_ci(np.array(by_step[s]), n_boot=500) for s in steps])
+        est = np.array([iqm_interval(np.array(by_step[s])) for s in steps])
         out[method] = (steps, est[:, 0], est[:, 1:].T)
     return out
 
@@ -156,45 +178,87 @@ def _curve_points(record: dict) -> list[tuple[int, float]]:
     ]
 
 
+def _mode_runs(records: list[dict], method: str, task: str) -> list[dict]:
+    """The runs of a method with per-mode results (the record itself, modes_of(r) being its modes)."""
+    from experiments.common.modes import modes_of
+
+    return [r for r in records if r["method"] == method and r["task"] == task and modes_of(r)]
+
+
 def best_modes(records: list[dict], task: str) -> dict[str, tuple[str, list[str]]]:
     """{method: (its best mode, its modes)} over the runs with per-mode evaluations: the mode with the highest
-    mean success over the seeds (chosen per method and cell, not per seed, so it is not tuned per run)."""
+    IQM over the seeds (the statistic the tables report), chosen per method and cell, not per seed. Where every
+    run also has its modes on the validation start states (`modes_validation`: other seeds, as many episodes)
+    the choice is made there only (chosen_on: "validation"); otherwise it is made on the very episodes it is
+    then reported on ("in-sample"). Ties on the IQM go to the higher mean, then to the earlier mode (the default
+    first)."""
+    from cqnas_lerobot.stats import iqm
     from experiments.common.modes import modes_of
 
     out = {}
     for method in dict.fromkeys(r["method"] for r in records if r["task"] == task and modes_of(r)):
-        runs = [modes_of(r) for r in records if r["method"] == method and r["task"] == task and modes_of(r)]
-        modes = list(runs[0])
-        means = {m: np.mean([r[m]["success"] for r in runs if m in r]) for m in modes}
-        out[method] = (max(modes, key=lambda m: means[m]), modes)
+        runs = _mode_runs(records, method, task)
+        modes = list(modes_of(runs[0]))
+        chosen_on = _chosen_on(runs)
+        source = (
+            [r["modes_validation"] for r in runs]
+            if chosen_on == "validation"
+            else [modes_of(r) for r in runs]
+        )
+        values = {m: np.array([r[m]["success"] for r in source if m in r]) for m in modes}
+        score = {m: (iqm(v), float(np.mean(v))) for m, v in values.items()}  # ties on the IQM: the mean
+        out[method] = (max(modes, key=lambda m: score[m]), modes)
     return out
+
+
+def _chosen_on(runs: list[dict]) -> str:
+    """How a method's best mode is chosen over these runs: "validation", "in-sample", or "one mode" (K=1)."""
+    from experiments.common.modes import modes_of
+
+    modes = list(modes_of(runs[0]))
+    if len(modes) == 1:
+        return "one mode"
+    if all(set(modes) <= set(r.get("modes_validation") or {}) for r in runs):
+        return "validation"
+    return "in-sample"
+
+
+def chosen_on(records: list[dict], task: str) -> dict[str, str]:
+    """{method: how best_modes chose its mode}."""
+    from experiments.common.modes import modes_of
+
+    methods = dict.fromkeys(r["method"] for r in records if r["task"] == task and modes_of(r))
+    return {m: _chosen_on(_mode_runs(records, m, task)) for m in methods}
 
 
 def _mode_scores(records: list[dict], method: str, task: str, mode: str) -> np.ndarray:
     from experiments.common.modes import modes_of
 
-    runs = [modes_of(r) for r in records if r["method"] == method and r["task"] == task and modes_of(r)]
-    return np.array([r[mode]["success"] for r in runs])
+    return np.array([modes_of(r)[mode]["success"] for r in _mode_runs(records, method, task)])
 
 
 def modes_tables(records: list[dict], task: str) -> list[str]:
-    """Markdown: each method's final policy in each of its execution modes (mean over seeds), and the headline
-    comparisons in the default modes and with each method at its best mode (the runs with modes only)."""
-    from cqnas_lerobot.stats import iqm_difference_ci
+    """Markdown: each method's final policy in each of its execution modes (IQM over seeds), and the headline
+    comparisons in the default modes and with each method at its best mode (the runs with modes only; pairs
+    with the same seeds only)."""
+    from cqnas_lerobot.stats import iqm
     from experiments.common.modes import default_mode_of
+    from experiments.common.stats import iqm_difference_interval
 
     best = best_modes(records, task)
     if not best:
         return []
+    how = chosen_on(records, task)
     lines = [
-        "| method | runs | success per execution mode (mean over seeds) | best mode |",
-        "| --- | --- | --- | --- |",
+        "| method | runs | success per execution mode (IQM over seeds) | best mode | chosen on |",
+        "| --- | --- | --- | --- | --- |",
     ]
     for method, (mode, modes) in best.items():
-        per = ", ".join(f"{m} {_mode_scores(records, method, task, m).mean():.2f}" for m in modes)
-        lines.append(
-            f"| {_label(records, method)} | {len(_mode_scores(records, method, task, mode))} | {per} | {mode} |"
-        )
+        per = ", ".join(f"{m} {iqm(_mode_scores(records, method, task, m)):.2f}" for m in modes)
+        on = {"validation": "validation start states (seeds 150000+)", "one mode": "-",
+              "in-sample": "**in-sample** (these start states: no validation results)"}[how[method]]  # fmt: skip
+        lines.append(f"| {_label(records, method)} | {len(_mode_scores(records, method, task, mode))} | {per} | "
+                     f"{mode} | {on} |")  # fmt: skip
     if any(len(modes) == 1 for _, modes in best.values()):
         lines += ["", "K=1 methods (CQN, CQN-AS K=1) run the same actions in every mode: their final evaluation "
                   "is their one mode, first_action."]  # fmt: skip
@@ -205,37 +269,109 @@ def modes_tables(records: list[dict], task: str) -> list[str]:
               "| --- | --- | --- | --- | --- |"]  # fmt: skip
     defaults = {r["method"]: default_mode_of(r) for r in records if r["task"] == task}
     for a, b in pairs:
-        d0 = iqm_difference_ci(*(_mode_scores(records, m, task, defaults[m]) for m in (a, b)))
-        d1 = iqm_difference_ci(*(_mode_scores(records, m, task, best[m][0]) for m in (a, b)))
-        n = (len(_mode_scores(records, a, task, best[a][0])), len(_mode_scores(records, b, task, best[b][0])))
-        lines.append(f"| {_label(records, a)} | {_label(records, b)} | {n[0]} + {n[1]} | {d0[0]:+.2f} [{d0[1]:+.2f}, "
-                     f"{d0[2]:+.2f}] | {d1[0]:+.2f} [{d1[1]:+.2f}, {d1[2]:+.2f}] ({best[a][0]} vs {best[b][0]}) |")  # fmt: skip
+        n = (len(_mode_runs(records, a, task)), len(_mode_runs(records, b, task)))
+        chosen = f"({best[a][0]} vs {best[b][0]}{_in_sample_mark(how, a, b)})"
+        seeds = [sorted(r["seed"] for r in _mode_runs(records, m, task)) for m in (a, b)]
+        if seeds[0] != seeds[1]:
+            text = f"not compared: seeds {_seed_list(seeds[0])} vs {_seed_list(seeds[1])}"
+            lines.append(
+                f"| {_label(records, a)} | {_label(records, b)} | {n[0]} + {n[1]} | {text} | {chosen} |"
+            )
+            continue
+        d0 = iqm_difference_interval(*(_mode_scores(records, m, task, defaults[m]) for m in (a, b)))
+        d1 = iqm_difference_interval(*(_mode_scores(records, m, task, best[m][0]) for m in (a, b)))
+        lines.append(
+            f"| {_label(records, a)} | {_label(records, b)} | {n[0]} + {n[1]} | {_ci(d0)} | {_ci(d1)} {chosen} |"
+        )
     return lines
+
+
+def _in_sample_mark(how: dict, a: str, b: str) -> str:
+    marks = [m for m in (a, b) if how.get(m) == "in-sample"]
+    return "; chosen in-sample" if marks else ""
+
+
+def _ci(d) -> str:
+    return f"{d[0]:+.2f} [{d[1]:+.2f}, {d[2]:+.2f}]"
+
+
+def bc_share_means(record: dict) -> tuple[float | None, float | None]:
+    """How often BC's sequence was taken over the online phase (env step > 0): acting, TD target; None where
+    the record logs none (the acting-only ablation has no TD-target share)."""
+    online = [x for x in record.get("bc_share") or [] if x.get("env_step", 0) > 0]
+    mean = lambda key: (  # noqa: E731
+        float(np.mean([x[key] for x in online if x.get(key) is not None]))
+        if any(x.get(key) is not None for x in online)
+        else None
+    )
+    return mean("acting"), mean("target")
 
 
 def bc_prior_table(records: list[dict]) -> list[str]:
     """Markdown, per BC-prior run: its ACT alone, the hybrid after the offline phase (it can always take ACT's
-    sequence) and at the end, and how often BC's sequence was taken (acting, TD target, final evaluation)."""
+    sequence) and at the end, and how often BC's sequence was taken (online phase: acting, TD target; the final
+    evaluation); then each hybrid method against the ACTs it started from, paired by seed."""
     runs = sorted(
         (r for r in records if r.get("act_success") is not None), key=lambda r: (r["method"], r["seed"])
     )
     if not runs:
         return []
     lines = ["| BC-prior run | seed | its ACT alone | hybrid after offline | hybrid final | BC taken: acting (online "
-             "mean) | TD target (mean) | final evaluation | wall-clock: critic + ACT training (s) |",
+             "mean) | TD target (online mean) | final evaluation | wall-clock: critic + ACT training (s) |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
     for r in runs:
-        share = r.get("bc_share") or []
-        acting = [x["acting"] for x in share if x.get("acting") is not None]
-        target = [x["target"] for x in share if x.get("target") is not None]
+        acting, target = bc_share_means(r)
         final = next(
             (e.get("bc_share") for e in reversed(r.get("curve") or []) if e.get("bc_share") is not None), None
         )
-        mean = lambda xs: f"{np.mean(xs):.2f}" if xs else "-"  # noqa: E731
         lines.append(f"| {r['label']} | {r['seed']} | {r['act_success']:.2f} | {r['offline_success']:.2f} | "
-                     f"{r['final_success']:.2f} | {mean(acting)} | {mean(target)} | "
-                     f"{'-' if final is None else f'{final:.2f}'} | {r['critic_wall_s']:.0f} + {r['act_train_wall_s']:.0f} |")  # fmt: skip
+                     f"{r['final_success']:.2f} | {fmt(acting)} | {fmt(target)} | {fmt(final)} | "
+                     f"{r['critic_wall_s']:.0f} + {r['act_train_wall_s']:.0f} |")  # fmt: skip
+    lines += ["", "| BC-prior method | runs | hybrid - the ACT it started from (its record's act_success), IQM "
+              "difference [95% CI, paired by seed] | higher / lower / equal |", "| --- | --- | --- | --- |"]  # fmt: skip
+    for method in dict.fromkeys(r["method"] for r in runs):
+        mine = [r for r in runs if r["method"] == method]
+        d, hybrid, act = own_act_difference(mine)
+        lines.append(f"| {mine[0]['label']} | {len(mine)} | {_ci(d)} | {(hybrid > act).sum()} / "
+                     f"{(hybrid < act).sum()} / {(hybrid == act).sum()} |")  # fmt: skip
     return lines
+
+
+def own_act_difference(runs: list[dict]):
+    """(IQM difference hybrid - its own ACT [95% CI], paired by seed; hybrid scores; ACT scores)."""
+    from experiments.common.stats import paired_difference_interval
+
+    hybrid = np.array([r["final_success"] for r in runs])
+    act = np.array([r["act_success"] for r in runs])
+    return paired_difference_interval(hybrid, act), hybrid, act
+
+
+def fmt(x) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def earlier_runs_table(records: list[dict]) -> list[str]:
+    """Markdown: the records that hold an earlier result of the same run (`earlier_run`: trained again, on
+    another CPU or for its execution modes); every table above uses the current result."""
+    twice = sorted((r for r in records if r.get("earlier_run")), key=lambda r: (r["method"], r["seed"]))
+    if not twice:
+        return []
+    lines = ["Records trained twice (the same seed and config; the earlier result kept under `earlier_run`): "
+             "every table above uses the current one.", "",
+             "| method | seed | current final success | earlier final success | current - earlier | episodes that differ |",
+             "| --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for r in twice:
+        e, now = r["earlier_run"], r["final_success"]
+        differ = _episodes_differ(r.get("final_successes"), e.get("final_successes"))
+        lines.append(f"| {r['label']} | {r['seed']} | {now:.2f} | {e['final_success']:.2f} | "
+                     f"{now - e['final_success']:+.2f} | {differ} |")  # fmt: skip
+    return lines
+
+
+def _episodes_differ(a, b) -> str:
+    if not a or not b or len(a) != len(b):
+        return "-"
+    return str(sum(x != y for x, y in zip(a, b)))
 
 
 def start_state_table(records: list[dict]) -> list[str]:
@@ -255,8 +391,15 @@ def start_state_table(records: list[dict]) -> list[str]:
     return lines
 
 
+STATISTICS = (
+    "Generated by `experiments/campaign.py` from the records beside it. IQM over seeds; 95% percentile intervals "
+    "of the bootstrap over seeds, exact (every one of the n^n resamples) for up to 5 seeds, else 10,000 draws; "
+    "two methods are compared only where they hold the same seeds (other pairs: their seeds, no interval)."
+)
+
+
 def report(records_by_noise: dict[str, list[dict]], records_dir: Path) -> dict:
-    lines, result = ["# Campaign: CQN-AS vs ACT (BC) vs CQN on noisy demonstrations", ""], {}
+    lines, result = ["# Campaign: CQN-AS vs ACT (BC) vs CQN on noisy demonstrations", "", STATISTICS, ""], {}
     for noise, records in records_by_noise.items():
         for task in dict.fromkeys(r["task"] for r in records):
             mine = [r for r in records if r["task"] == task]
@@ -268,17 +411,22 @@ def report(records_by_noise: dict[str, list[dict]], records_dir: Path) -> dict:
                 lines += ["| method | vs | runs | IQM difference [95% CI] | P(improvement) [95% CI] |",
                           "| --- | --- | --- | --- | --- |"]  # fmt: skip
             for c in comps:
-                d, p = c["iqm_diff"], c["p_improve"]
-                lines.append(f"| {_label(mine, c['a'])} | {_label(mine, c['b'])} | {c['n'][0]} + {c['n'][1]} | {d[0]:+.2f} [{d[1]:+.2f}, "
-                             f"{d[2]:+.2f}] | {p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}] |")  # fmt: skip
+                d, p, n = c["iqm_diff"], c["p_improve"], f"{c['n'][0]} + {c['n'][1]}"
+                if d is None:  # other seeds on each side: no interval
+                    lines.append(f"| {_label(mine, c['a'])} | {_label(mine, c['b'])} | {n} | "
+                                 f"{_unequal(mine, c['a'], c['b'], task)} | - |")  # fmt: skip
+                    continue
+                lines.append(f"| {_label(mine, c['a'])} | {_label(mine, c['b'])} | {n} | {_ci(d)} | "
+                             f"{p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}] |")  # fmt: skip
             lines += ["", *bc_prior_table(mine), "", *modes_tables(mine, task), "", *start_state_table(mine)]
+            lines += ["", *earlier_runs_table(mine)]
             labelled = {_label(mine, m): c for m, c in curves(mine, task).items()}
             plot_curves(labelled, records_dir / f"curves_{noise}_{task}.png", f"{task}, {noise}")
             lines += ["", f"![curves](curves_{noise}_{task}.png)", ""]
         plot_profiles(records, records_dir / f"profiles_{noise}.png", noise)
         lines += [f"![profiles](profiles_{noise}.png)", ""]
     common.write_text(records_dir / "summary.md", "\n".join(lines) + "\n")
-    common.write_json(records_dir / "summary.json", result)
+    common.write_record(records_dir / "summary.json", result)
     print("\n".join(lines))
     return result
 
@@ -303,11 +451,12 @@ def plot_profiles(records: list[dict], path: Path, noise: str) -> None:
     """Performance profiles over tasks x seeds (rliable): fraction of runs with final success > tau."""
     from cqnas_lerobot.stats import performance_profiles
 
-    tasks = [t for t in TASKS if any(r["task"] == t for r in records)]  # the claim's cells only
+    present = list(dict.fromkeys(r["task"] for r in records))
+    tasks = [t for t in TASKS if t in present] or present  # the claim's cells; else the tasks run (--tasks)
     scores = {}
     for method in dict.fromkeys(r["method"] for r in records):
         per_task = [_scores(records, method, t) for t in tasks]
-        n = min(len(s) for s in per_task)
+        n = min((len(s) for s in per_task), default=0)
         if n:
             scores[_label(records, method)] = np.stack([s[:n] for s in per_task])
     if not scores:

@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
 
     def evaluate(args, run: Run, run_dir: Path) -> dict:
         t = trained[run.seed, run.task]
-        policy_dir = Path(t["policy_dir"])
+        policy_dir = common.resolve(t["policy_dir"])
         overrides = MODES[run.setting]
         if args.lerobot_eval:
             success, successes, wall, command = lerobot_eval(args, policy_dir, overrides, run_dir)

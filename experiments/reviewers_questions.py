@@ -6,8 +6,9 @@ trained here): TD backups, execution modes, demo noise, and the drawer-open cell
 Every run is the campaign's recipe and budget (experiments/campaign.py: 300 offline updates + 10k online env
 steps at utd 0.5, 20 held-out evaluation episodes every 1k steps, 5 seeds); a group with fewer than SEEDS
 records says how many it has. Per group: IQM final success [95% stratified bootstrap CI]; per comparison: the
-IQM difference [95% CI] and the probability of improvement (rliable, cqnas_lerobot.stats); two execution modes
-of the same runs: the paired IQM difference and how many runs each mode won. The runs themselves:
+IQM difference [95% CI] and the probability of improvement (rliable's statistics; the intervals enumerate all
+n^n bootstrap resamples for up to 5 seeds, experiments/common/stats.py); two execution modes of the same runs:
+the paired IQM difference and how many runs each mode won. The runs themselves:
 experiments/campaign.py (`--noises clean`; every execution mode by default) and experiments/backups.py
 (results/campaign/README.md).
 """
@@ -20,15 +21,15 @@ from pathlib import Path
 
 import numpy as np
 
-from cqnas_lerobot.stats import (
-    iqm_difference_ci,
-    paired_iqm_difference_ci,
-    probability_of_improvement_ci,
-    stratified_bootstrap_ci,
-)
 from experiments import campaign
 from experiments.common import ROOT, write_text
 from experiments.common.modes import ACT_MODES, CQNAS_MODES, default_mode, modes_of
+from experiments.common.stats import (
+    improvement_interval,
+    iqm_difference_interval,
+    iqm_interval,
+    paired_difference_interval,
+)
 
 SEEDS = campaign.SEEDS  # a group short of these says so
 CLAIM_TASKS = campaign.TASKS  # the claim's cells
@@ -52,20 +53,20 @@ def _diff(a: np.ndarray, b: np.ndarray) -> str:
         return "-"
     if min(len(a), len(b)) < SEEDS:
         return f"not compared: {len(a)} + {len(b)} seeds (needs {SEEDS} + {SEEDS})"
-    d, p = iqm_difference_ci(a, b), probability_of_improvement_ci(a, b)
+    d, p = iqm_difference_interval(a, b), improvement_interval(a, b)
     return f"{d[0]:+.2f} [{d[1]:+.2f}, {d[2]:+.2f}], P {p[0]:.2f}"
 
 
 def _paired_diff(a: np.ndarray, b: np.ndarray) -> str:
     """Two modes of the same policies: resampled together, so the seed-to-seed spread they share cancels."""
-    d = paired_iqm_difference_ci(a, b)
+    d = paired_difference_interval(a, b)
     return f"{d[0]:+.2f} [{d[1]:+.2f}, {d[2]:+.2f}], higher in {(a > b).sum()} / lower in {(a < b).sum()}"
 
 
 def _group_row(name: str, scores: np.ndarray, vs: str | None) -> str:
     """| name | seeds | IQM [CI] | vs: its comparison (_diff, _paired_diff; None: this row is the reference) |"""
     n = f"{len(scores)}" + ("" if len(scores) >= SEEDS else f" of {SEEDS}")
-    iqm = _fmt(stratified_bootstrap_ci(scores)) if len(scores) else "not run"
+    iqm = _fmt(iqm_interval(scores)) if len(scores) else "not run"
     return f"| {name} | {n} | {iqm} | {vs or 'reference'} |"
 
 

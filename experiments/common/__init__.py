@@ -44,10 +44,10 @@ from experiments.common.cli import (  # noqa: E402
 from experiments.common.cqnas import cqnas_args, read_cqnas_run, train_cqnas  # noqa: E402
 from experiments.common.datasets import Dataset, act_dataset, dataset, dataset_brief, dataset_ref  # noqa: E402
 from experiments.common.evaluation import evaluate_exported  # noqa: E402
-from experiments.common.files import write_json, write_text  # noqa: E402
+from experiments.common.files import resolve, write_json, write_record, write_text  # noqa: E402
 from experiments.common.pipeline import execute_and_report  # noqa: E402
 from experiments.common.report import figure, fmt, markdown_table, plot_bars, write_report  # noqa: E402
-from experiments.common.runs import execute, run_paths, run_records  # noqa: E402
+from experiments.common.runs import execute, run_records  # noqa: E402
 from experiments.common.spec import (  # noqa: E402
     CPU_PIXELS,
     CPU_STATE,
@@ -59,6 +59,7 @@ from experiments.common.spec import (  # noqa: E402
     Method,
     Observation,
     Run,
+    run_paths,
 )
 from experiments.common.stats import iqm_ci, iqm_gap_ci, score_matrix, summarize  # noqa: E402
 
@@ -67,6 +68,6 @@ __all__ = [
     "Method", "Observation", "Run", "act_dataset", "add_act_args", "cqnas_args", "dataset", "dataset_brief",
     "dataset_ref", "evaluate_exported", "execute", "execute_and_report", "figure", "flags", "fmt", "iqm_ci",
     "iqm_gap_ci", "launch", "markdown_table", "parse_args", "parse_overrides", "parse_seeds", "plot_bars",
-    "read_cqnas_run", "run_paths", "run_records", "score_matrix", "script_command", "select_methods",
-    "summarize", "train_act", "train_cqnas", "write_json", "write_report", "write_text",
+    "read_cqnas_run", "resolve", "run_paths", "run_records", "score_matrix", "script_command", "select_methods",
+    "summarize", "train_act", "train_cqnas", "write_json", "write_record", "write_report", "write_text",
 ]  # fmt: skip

@@ -54,7 +54,9 @@ def _plugin_env() -> dict:
     return {"PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
 
 
-def act_eval_args(args, run: Run, policy_dir: Path, out_dir: Path, episode_length: int) -> tuple[list, dict]:
+def act_eval_args(args, run: Run, policy_dir: Path, out_dir: Path, episode_length: int,
+                  seed: int = EVAL_SEED) -> tuple[list, dict]:  # fmt: skip
+    """lerobot-eval's arguments (its --seed: episode i starts from seed + i) and extra environment."""
     o = OBSERVATIONS[run.obs]
     env = {"env.type": o.eval_env_type, "env.task": run.task, "env.episode_length": episode_length}
     env.update({f"env.{k}": v for k, v in o.env_args.items()})
@@ -64,7 +66,7 @@ def act_eval_args(args, run: Run, policy_dir: Path, out_dir: Path, episode_lengt
         extra_env.update(_plugin_env())
     options = {
         "policy.path": policy_dir, "policy.device": "cpu", **env, "eval.n_episodes": args.eval_episodes,
-        "eval.batch_size": 1, "eval.use_async_envs": False, "seed": EVAL_SEED, "output_dir": out_dir,
+        "eval.batch_size": 1, "eval.use_async_envs": False, "seed": seed, "output_dir": out_dir,
     }  # fmt: skip
     return flags(options), extra_env
 

@@ -12,7 +12,8 @@ from filelock import FileLock
 
 from experiments.common.act import train_act
 from experiments.common.cqnas import train_cqnas
-from experiments.common.spec import Method, Run
+from experiments.common.files import relative_paths
+from experiments.common.spec import Method, Run, run_paths
 
 ACT_METHOD = Method("act", "ACT (BC, LeRobot)", kind="act")  # the campaign's ACT cell: same folder, reused
 # A state-only ACT reads the state twice (observation.environment_state too, see experiments/lerobot_plugin).
@@ -20,8 +21,6 @@ STATE_ALIASES = "[observation.environment_state=observation.state]"
 
 
 def act_run_dir(args, run: Run) -> Path:
-    from experiments.common.runs import run_paths
-
     return run_paths(args.out, dataclasses.replace(run, method=ACT_METHOD))[1]
 
 
@@ -41,5 +40,10 @@ def train_with_act_prior(args, run: Run, run_dir: Path) -> dict:
         "critic_wall_s": critic_wall,
         "act_train_wall_s": act_wall,
         "act_success": act["final_success"],
+        # the ACT this run started from, episode by episode on the same start states (its lerobot-eval in
+        # act_dir/eval), so that "hybrid - ACT" pairs with this very ACT, not the cell's ACT record (which may
+        # hold a training of the same seed on another CPU)
+        "act_successes": act["final_successes"],
+        "act_dir": relative_paths(str(act_dir)),
         "act_command": act["command"],
     }

@@ -10,11 +10,17 @@ from experiments.common.spec import EVAL_SEED
 
 
 def evaluate_exported(
-    policy_dir: Path, train_config: Path, n_episodes: int, overrides: dict, n_envs: int = 1
+    policy_dir: Path,
+    train_config: Path,
+    n_episodes: int,
+    overrides: dict,
+    n_envs: int = 1,
+    eval_seed: int | None = None,
 ) -> dict:
     """Greedy evaluation of an exported CQN-AS policy with config overrides (e.g. execution mode), on the
     env and held-out seeds its run was evaluated on (cqnas_lerobot.train.evaluate, as lerobot-eval does), with
-    n_envs at once (an env whose episode ends takes the next pending one)."""
+    n_envs at once (an env whose episode ends takes the next pending one). `eval_seed`: other start states
+    (episode i on eval_seed + i; the validation set of spec.VALIDATION_SEED) instead of the run's."""
     import torch
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.factory import make_pre_post_processors
@@ -38,9 +44,8 @@ def evaluate_exported(
     envs = make_vector_env(n_envs, False, **env_cfg.gym_kwargs)
     try:
         t0 = time.perf_counter()
-        result = evaluate(
-            Actor(policy, pre, post), envs, n_episodes, int(run_cfg.get("eval_seed", EVAL_SEED))
-        )
+        seed = int(run_cfg.get("eval_seed", EVAL_SEED)) if eval_seed is None else int(eval_seed)
+        result = evaluate(Actor(policy, pre, post), envs, n_episodes, seed)
         result["eval_wall_s"] = time.perf_counter() - t0
     finally:
         envs.close()

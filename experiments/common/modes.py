@@ -1,4 +1,6 @@
-"""Every execution mode a finished run's policy has, evaluated on the run's own held-out start states.
+"""Every execution mode a finished run's policy has, evaluated on the run's own held-out start states
+(`modes`) and on as many validation start states (`modes_validation`, seeds spec.VALIDATION_SEED + i), on which
+alone the campaign's report chooses each method's best mode: the mode it reports is chosen out of sample.
 
 Only acting changes between modes, so re-evaluating the final policy is cheap next to training it, and one
 set of evaluations answers both "which execution is best for CQN-AS" and "is each method compared at its best".
@@ -17,7 +19,8 @@ from pathlib import Path
 from experiments.common import launch
 from experiments.common.act import act_eval_args, train_option
 from experiments.common.evaluation import evaluate_exported
-from experiments.common.spec import Run
+from experiments.common.files import resolve
+from experiments.common.spec import EVAL_SEED, Run
 
 CQNAS_MODES = {  # folder-safe id -> CQNASConfig overrides
     "te_m0.01": {"execution": "temporal_ensemble", "temporal_ensemble_m": 0.01},
@@ -57,25 +60,29 @@ def default_mode_of(record: dict) -> str:
     return default_mode("act" if record["method"] == "act" else "cqnas")
 
 
-def evaluate_modes(args, run: Run, record: dict, run_dir: Path) -> dict:
-    """{mode: {"success", "successes"}} of the run's final policy, on its evaluation seeds and episode count."""
+def evaluate_modes(args, run: Run, record: dict, run_dir: Path, seed: int = EVAL_SEED) -> dict:
+    """{mode: {"success", "successes"}} of the run's final policy, on args.eval_episodes episodes from `seed`
+    (episode i on seed + i): the run's own evaluation seeds by default, spec.VALIDATION_SEED for validation."""
     if run.method.kind == "act":
-        return _act_modes(args, run, record, run_dir / "modes")
-    policy_dir = Path(record["policy_dir"])
+        folder = run_dir / ("modes" if seed == EVAL_SEED else f"modes_seed{seed}")
+        return _act_modes(args, run, record, folder, seed)
+    policy_dir = resolve(record["policy_dir"])
     out = {}
     for mode, overrides in CQNAS_MODES.items():
         result = evaluate_exported(
-            policy_dir, policy_dir / "train_config.json", args.eval_episodes, overrides
+            policy_dir, policy_dir / "train_config.json", args.eval_episodes, overrides, eval_seed=seed
         )
         out[mode] = {"success": result["success_rate"], "successes": result["successes"]}
     return out
 
 
-def _act_modes(args, run: Run, record: dict, folder: Path) -> dict:
+def _act_modes(args, run: Run, record: dict, folder: Path, seed: int = EVAL_SEED) -> dict:
+    """lerobot-eval in each mode; its --seed is the first episode's (episode i on seed + i)."""
     out, episode_length = {}, int(train_option(args, run, "env.episode_length"))
     for mode, flags in ACT_MODES.items():
         eval_dir = folder / mode
-        eval_args, env = act_eval_args(args, run, Path(record["policy_dir"]), eval_dir, episode_length)
+        policy_dir = resolve(record["policy_dir"])
+        eval_args, env = act_eval_args(args, run, policy_dir, eval_dir, episode_length, seed=seed)
         eval_args += [f"--{k}={v}" for k, v in flags.items()]
         shutil.rmtree(eval_dir, ignore_errors=True)
         launch.run_tool("lerobot-eval", eval_args, folder / f"{mode}.log", args.inprocess, env=env)

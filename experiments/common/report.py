@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments.common.cli import script_command
-from experiments.common.files import write_json, write_text
+from experiments.common.files import write_record, write_text
 from experiments.common.spec import EVAL_SEED
 
 
@@ -39,7 +39,7 @@ def write_report(args, name: str, script: str, title: str, results: list[dict], 
     """<out>/results.json (raw per-seed runs + summary rows) and <out>/summary.md."""
     command = script_command(script, args.argv)
     arguments = {k: v for k, v in vars(args).items() if k != "argv" and not k.startswith("_")}
-    write_json(args.out / "results.json", {
+    write_record(args.out / "results.json", {
         "experiment": name, "command": command, "args": arguments, "runs": results, "summary": rows,
         **(extra or {}),
     })  # fmt: skip
@@ -53,7 +53,7 @@ def write_report(args, name: str, script: str, title: str, results: list[dict], 
         f"{args.eval_episodes} evaluation episodes (held-out seeds from {EVAL_SEED}); seeds "
         f"{args.seed_list}; tasks {args.tasks}; datasets of {args.dataset_episodes} episodes; overrides "
         f"{args.set_dict or 'none'}; launcher: {launch}. IQM over all task x seed runs, 95% stratified "
-        "bootstrap CI (seeds resampled within tasks, 2000 resamples). Wall-clock: the whole run (start-up, "
+        "bootstrap CI (seeds resampled within tasks; exact, all n^n resamples, for <= 5 seeds of one task, else 10000 resamples). Wall-clock: the whole run (start-up, "
         "training, evaluations); updates/s: the offline phase's average from the run's metrics.jsonl.",
         "",
         tables if tables is not None else markdown_table(rows),

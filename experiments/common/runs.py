@@ -12,16 +12,12 @@ from experiments.common.act import checkpoint_step, train_act
 from experiments.common.bc_prior import train_with_act_prior
 from experiments.common.cqnas import cqnas_args, train_cqnas
 from experiments.common.datasets import dataset_ref
-from experiments.common.files import write_json, write_text
-from experiments.common.launch import stop_on_sigterm
+from experiments.common.files import relative_paths, resolve, write_record, write_text
+from experiments.common.launch import counted_wall, stop_on_sigterm
 from experiments.common.modes import default_mode, evaluate_modes
-from experiments.common.spec import Run
+from experiments.common.spec import VALIDATION_SEED, Run, run_paths
 
-
-def run_paths(out: Path, run: Run) -> tuple[Path, Path]:
-    """(result JSON, run folder)."""
-    base = Path(out) / "runs" / run.setting / run.method.name / run.task
-    return base / f"seed{run.seed}.json", base / f"seed{run.seed}"
+__all__ = ["execute", "find_reusable", "run_paths", "run_records", "work_owed"]  # run_paths: from spec
 
 
 def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
@@ -36,14 +32,13 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
         kept = run_paths(args.records, run)[0] if getattr(args, "records", None) else None
         tag = f"[{i + 1}/{len(runs)}] {run.setting} / {run.method.name} / {run.task} / seed {run.seed}"
         if kept is not None and kept.exists() and not path.exists():
-            write_json(path, json.loads(kept.read_text()))  # finished by an earlier launch
+            write_record(path, json.loads(kept.read_text()))  # finished by an earlier launch
         if path.exists():
             record = json.loads(path.read_text())
             if _modes_owed(args, run, record):  # finished before --eval_modes: its policy is still on disk
-                modes = evaluate_modes(args, run, record, run_dir)
-                record = _results_of_policy_on_disk(run, {**record, "modes": modes})
+                record = relative_paths(_with_modes(args, run, record, run_dir))
                 for where in filter(None, (path, kept)):
-                    write_json(where, record)
+                    write_record(where, record)
                 print(f"{tag}: execution modes evaluated", flush=True)
             if not _rerun_owed(args, run, record):
                 results.append(record)
@@ -56,9 +51,9 @@ def execute(args, runs: list[Run], train_fn=None) -> list[dict]:
             earlier = None
         reused = find_reusable(args, run, run_dir) if train_fn is None else None
         if reused is not None:
-            record = {**reused[1], "setting": run.setting, "method": run.method.name,
-                      "label": run.method.label, "reused_from": str(reused[0])}  # fmt: skip
-            write_json(path, record)
+            record = relative_paths({**reused[1], "setting": run.setting, "method": run.method.name,
+                                     "label": run.method.label, "reused_from": str(reused[0])})  # fmt: skip
+            write_record(path, record)
             results.append(record)
             print(f"{tag}: the same run as {reused[0]}", flush=True)
             continue
@@ -84,7 +79,21 @@ def work_owed(args, run: Run, record: dict) -> bool:
 
 
 def _modes_owed(args, run: Run, record: dict) -> bool:
-    return _modes_missing(args, run, record) and _policy_on_disk(record)
+    """Per-mode results (or their validation start states) still to evaluate, and the policy is on disk."""
+    missing = _modes_missing(args, run, record) or _validation_missing(args, run, record)
+    return missing and _policy_on_disk(record)
+
+
+def _with_modes(args, run: Run, record: dict, run_dir: Path) -> dict:
+    """The record with what it lacks of its execution modes evaluated: every mode on its own evaluation
+    episodes (`modes`) and on the validation start states (`modes_validation`, where the best mode is chosen)."""
+    if "modes" not in record:
+        record = _results_of_policy_on_disk(run, {**record, "modes": evaluate_modes(args, run, record, run_dir)},
+                                            run_dir)  # fmt: skip
+    if "modes_validation" not in record:
+        validation = evaluate_modes(args, run, record, run_dir, seed=VALIDATION_SEED)
+        record = {**record, "modes_validation": validation, "validation_seed": VALIDATION_SEED}
+    return record
 
 
 def _rerun_owed(args, run: Run, record: dict) -> bool:
@@ -97,37 +106,56 @@ def _rerun_owed(args, run: Run, record: dict) -> bool:
     )
 
 
-def _modes_missing(args, run: Run, record: dict) -> bool:
-    """--eval_modes asks for per-mode results, the method has several modes and the record has none yet.
-    With one action per sequence (CQN, K=1) every mode runs the same actions: the final evaluation is its
-    only mode (modes.modes_of)."""
+def _has_modes(args, run: Run) -> bool:
+    """--eval_modes asks for per-mode results and the method has several modes. With one action per sequence
+    (CQN, K=1) every mode runs the same actions: the final evaluation is its only mode (modes.modes_of)."""
     return (getattr(args, "eval_modes", False) and run.method.kind in ("cqnas", "act", "act_prior")
-            and run.method.overrides.get("policy.action_sequence") != 1 and "modes" not in record)  # fmt: skip
+            and run.method.overrides.get("policy.action_sequence") != 1)  # fmt: skip
+
+
+def _modes_missing(args, run: Run, record: dict) -> bool:
+    return _has_modes(args, run) and "modes" not in record
+
+
+def _validation_missing(args, run: Run, record: dict) -> bool:
+    """Its modes on the validation start states: evaluated where the policy is on disk (a record from before
+    them gets them then); a record without them is never trained again for them (--rerun_for_modes)."""
+    return _has_modes(args, run) and "modes_validation" not in record
 
 
 def _policy_on_disk(record: dict) -> bool:
     """The policy the record measured is still on disk. A lerobot-train checkpoint counts only at the record's
     last update: a training stopped part-way leaves checkpoints/last at an earlier one (train_act resumes it)."""
-    folder = Path(record.get("policy_dir") or "/nonexistent")
+    folder = resolve(record.get("policy_dir") or "/nonexistent")
     if folder.parent.name == "last" and checkpoint_step(folder.parent) != record.get("updates"):
         return False
     return folder.is_dir()
 
 
-EARLIER_KEYS = ("offline_success", "final_success", "final_successes", "wall_s", "command")
+EARLIER_KEYS = ("offline_success", "final_success", "final_successes", "wall_s", "command", "earlier_run")
 
 
-def _results_of_policy_on_disk(run: Run, record: dict) -> dict:
+def earlier_run(record: dict) -> dict:
+    """What a record replaced by a new result of the same run keeps of its old one (`earlier_run`), its own
+    earlier_run inside it: a record never loses a result."""
+    return {k: record[k] for k in EARLIER_KEYS if k in record}
+
+
+def _results_of_policy_on_disk(run: Run, record: dict, run_dir: Path | None = None) -> dict:
     """An ACT record whose policy folder holds another policy than the one it measured (trained again for a BC
     prior's run, on a CPU where training came out differently) takes the results of the policy on disk, so
     its modes and its results describe one policy; the earlier results are kept under `earlier_run`. ACT's
-    evaluation is deterministic, so its default mode equals its record exactly when the policy is the same."""
+    evaluation is deterministic, so its default mode equals its record exactly when the policy is the same.
+    Its wall-clock is the training of the policy on disk where its folder counted it, else unknown (None)."""
     default = record["modes"].get(default_mode(run.method.kind))
     if run.method.kind != "act" or default is None or default["successes"] == record.get("final_successes"):
         return record
     success = default["success"]
-    return {**record, "earlier_run": {k: record.get(k) for k in EARLIER_KEYS}, "offline_success": success,
-            "final_success": success, "final_successes": default["successes"]}  # fmt: skip
+    walls = None if run_dir is None else Path(run_dir) / "train_wall_s.txt"
+    wall = counted_wall(walls) if walls is not None and walls.exists() else None
+    return {**record, "earlier_run": earlier_run(record), "offline_success": success, "final_success": success,
+            "final_successes": default["successes"], "wall_s": wall, "train_wall_s": wall,
+            "eval_wall_s": None, "result_of": "the policy on disk (trained again)"}  # fmt: skip
 
 
 def _default_train(run: Run):
@@ -143,7 +171,7 @@ def _train(args, run: Run, run_dir: Path, path: Path, kept: Path | None, tag: st
     try:
         record = fn(args, run, run_dir)
         if _modes_owed(args, run, record):
-            record["modes"] = evaluate_modes(args, run, record, run_dir)
+            record = _with_modes(args, run, record, run_dir)
     except Exception as err:  # recorded (not fatal to the other runs), retried on the next invocation
         write_text(failed, f"{type(err).__name__}: {err}\n")
         print(f"{tag}: FAILED ({type(err).__name__}: {str(err)[:2000]}); see {failed}", flush=True)
@@ -152,10 +180,11 @@ def _train(args, run: Run, run_dir: Path, path: Path, kept: Path | None, tag: st
     cell = {"setting": run.setting, "method": run.method.name, "label": run.method.label}
     record = {**cell, "task": run.task, "seed": run.seed, "obs": run.obs, "noise": run.noise, **record}
     if earlier is not None:
-        record["earlier_run"] = {k: earlier.get(k) for k in EARLIER_KEYS}
-    write_json(path, record)
+        record["earlier_run"] = earlier_run(earlier)
+    record = relative_paths(record)
+    write_record(path, record)
     if kept is not None:
-        write_json(kept, record)
+        write_record(kept, record)
     print(
         f"{tag}: final success {record.get('final_success')} ({record.get('wall_s') or 0:.0f} s)", flush=True
     )
@@ -188,7 +217,7 @@ def find_reusable(args, run: Run, run_dir: Path) -> tuple[Path, dict] | None:
                 tokens = shlex.split(record.get("command") or "")
                 if tokens[:1] == ["cqnas-train"] and record.get("wall_s") is not None:
                     args._reuse_index.setdefault(_signature(tokens[1:]), (path, record))
-    tokens = cqnas_args(args, run, run_dir, dataset_ref(args, run.task, run.noise, run.obs))
+    tokens = relative_paths(cqnas_args(args, run, run_dir, dataset_ref(args, run.task, run.noise, run.obs)))
     return args._reuse_index.get(_signature(tokens))
 
 
@@ -217,8 +246,8 @@ def _signature(tokens: list[str]) -> tuple:
         if f.default is not dataclasses.MISSING:
             base[f"policy.{f.name}"] = _canon(f.default)
     config_path = json.loads(flat.get("config_path", "null"))
-    if config_path and Path(config_path).exists():
-        base.update(_flatten(json.loads(Path(config_path).read_text())))
+    if config_path and resolve(config_path).exists():
+        base.update(_flatten(json.loads(resolve(config_path).read_text())))
     return tuple(sorted((k, v) for k, v in flat.items() if base.get(k) != v))
 
 

@@ -9,6 +9,9 @@ ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_CACHE = ROOT / "outputs" / "experiments" / "datasets"
 DEFAULT_TASKS = ["drawer-open-v3", "push-v3", "pick-place-v3"]
 EVAL_SEED = 100_000  # cqnas-train's held-out evaluation seeds (episode i: EVAL_SEED + i); ACT uses the same
+# Execution modes are also evaluated on these start states (episode i: VALIDATION_SEED + i, as many episodes),
+# where the best mode is chosen, so that the mode reported on EVAL_SEED's episodes is chosen out of sample.
+VALIDATION_SEED = EVAL_SEED + 50_000
 # The CPU-sized CQN-AS state config on top of policies/demo_state.json (K=4, frame stack 1).
 CPU_STATE = {"policy.hidden_dim": 128, "batch_size": 64}
 CPU_PIXELS: dict = {}  # policies/drawer_open_pixels.json is CPU-sized already (hidden 128, batch 64)
@@ -66,3 +69,9 @@ class Run:
     seed: int
     obs: str = "state"
     noise: str = "noisy"
+
+
+def run_paths(out: Path, run: Run) -> tuple[Path, Path]:
+    """(result JSON, run folder) of a run under an experiment's --out (or --records)."""
+    base = Path(out) / "runs" / run.setting / run.method.name / run.task
+    return base / f"seed{run.seed}.json", base / f"seed{run.seed}"

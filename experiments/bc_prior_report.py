@@ -1,0 +1,314 @@
+"""CQN-AS with ACT as a BC prior: results/campaign/bc_prior.md, generated from the committed run records
+(nothing is trained here; every number in it is computed below).
+
+    .venv/bin/python experiments/bc_prior_report.py      # writes results/campaign/bc_prior.md
+
+The runs are experiments/campaign.py's `cqnas_k4_act_prior*` methods (the campaign's recipe and budget). Each
+hybrid is compared with the ACT it started from (`act_success` in its own record; its per-episode outcomes
+`act_successes` where the record has them), paired by seed, and with the cell's ACT record (the campaign's ACT
+of the same seeds, which may be another training of the same seed). Intervals: experiments/common/stats.py
+(exact bootstrap for up to 5 seeds). What the records do not hold (the diagnosis of IBRL's argmax on one
+checkpoint, the speed benchmark) is in results/campaign/bc_prior_notes.md, written by hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from experiments import campaign
+from experiments.common import ROOT, write_text
+from experiments.common.stats import improvement_interval, iqm_difference_interval, iqm_interval
+
+METHODS = {  # method -> short name in the tables
+    "cqnas_k4_act_prior": "IBRL's argmax",
+    "cqnas_k4_act_prior_pref": "preference 0.01 (the demo margin)",
+    "cqnas_k4_act_prior_pref_acting": "preference 0.01, acting only (no bootstrap proposal)",
+}
+CELLS = [
+    ("noisy", "push-v3"),
+    ("noisy", "pick-place-v3"),
+    ("very_noisy", "push-v3"),
+    ("very_noisy", "pick-place-v3"),
+]
+SEEDS = campaign.SEEDS
+
+
+def load(results: Path) -> dict[tuple[str, str], list[dict]]:
+    """{(noise, task): every record of the cell} (the hybrids' and the references')."""
+    out = {}
+    for noise, task in CELLS:
+        records = [
+            json.loads(p.read_text())
+            for p in sorted((results / noise).glob(f"runs/state/*/{task}/seed*.json"))
+        ]
+        if any(r["method"] in METHODS for r in records):
+            out[noise, task] = records
+    return out
+
+
+def _f(x) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def _ci(d) -> str:
+    return f"{d[0]:+.2f} [{d[1]:+.2f}, {d[2]:+.2f}]"
+
+
+def _iqm(x) -> str:
+    d = iqm_interval(np.asarray(x, float))
+    return f"{d[0]:.2f} [{d[1]:.2f}, {d[2]:.2f}]"
+
+
+def _range(xs, digits=2) -> str:
+    xs = [x for x in xs if x is not None]
+    if not xs:
+        return "-"
+    lo, hi = min(xs), max(xs)
+    return (
+        f"{lo:.{digits}f}" if round(lo, digits) == round(hi, digits) else f"{lo:.{digits}f}-{hi:.{digits}f}"
+    )
+
+
+def _runs(records, method):
+    return sorted((r for r in records if r["method"] == method), key=lambda r: r["seed"])
+
+
+def _seeds(runs) -> str:
+    """'seeds 0-4', 'seed 0'."""
+    seeds = [r["seed"] for r in runs]
+    return ("seed " if len(seeds) == 1 else "seeds ") + campaign._seed_list(seeds)
+
+
+def _curve_at(record, step):
+    return next(
+        (e for e in record.get("curve") or [] if e.get("env_step") == step and e["phase"] == "online"), None
+    )
+
+
+def _offline_end(record):
+    return next((e for e in reversed(record.get("curve") or []) if e["phase"] == "offline"), None)
+
+
+def status(cells) -> list[str]:
+    parts = []
+    for (noise, task), records in cells.items():
+        have = [f"{METHODS[m]} {_seeds(_runs(records, m))}" for m in METHODS if _runs(records, m)]
+        parts.append(f"{task} {noise}: " + "; ".join(have))
+    return ["**Records:** " + ". ".join(parts) + ".", ""]
+
+
+def run_table(records) -> list[str]:
+    lines = ["| run | seed | its ACT alone | hybrid after the offline phase | hybrid at the end | BC's sequence taken, online "
+             "mean: acting / TD target | online episodes solved |", "| --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for method in METHODS:
+        for r in _runs(records, method):
+            acting, target = campaign.bc_share_means(r)
+            solved = f"{r.get('online_successes')} of {r.get('online_episodes')}"
+            lines.append(f"| {METHODS[method]} | {r['seed']} | {r['act_success']:.2f} | {r['offline_success']:.2f} | "
+                         f"{r['final_success']:.2f} | {_f(acting)} / {_f(target)} | {solved} |")  # fmt: skip
+    return lines + [""]
+
+
+def _act_record(records, seed):
+    return next((r for r in records if r["method"] == "act" and r["seed"] == seed), None)
+
+
+def _start_states(runs, records) -> str:
+    """Start states the hybrid solves that its ACT does not, and the reverse, seed by seed: against its own ACT's
+    per-episode outcomes where the record has them, else not stated."""
+    gained, lost, missing = [], [], 0
+    for r in runs:
+        act = r.get("act_successes")
+        if not act or not r.get("final_successes"):
+            missing += 1
+            continue
+        gained.append(sum(h and not a for h, a in zip(r["final_successes"], act)))
+        lost.append(sum(a and not h for h, a in zip(r["final_successes"], act)))
+    if not gained:
+        return ("per start state: not recorded (no record here holds its ACT's per-episode "
+                "outcomes, `act_successes`; records written since do)")  # fmt: skip
+    text = f"per start state against its own ACT: adds {', '.join(map(str, gained))}, loses {', '.join(map(str, lost))}"
+    return text + (f" ({missing} records without `act_successes`)" if missing else "")
+
+
+def method_summary(records, method) -> list[str]:
+    runs = _runs(records, method)
+    hybrid = np.array([r["final_success"] for r in runs])
+    own = np.array([r["act_success"] for r in runs])
+    d, _, _ = campaign.own_act_difference(runs)
+    diffs = ", ".join(f"{x:+.2f}" for x in hybrid - own)
+    lines = [f"- **{METHODS[method]}**, {_seeds(runs)}: IQM {_iqm(hybrid)}; the ACTs it started from "
+             f"{_iqm(own)}; hybrid - its own ACT {_ci(d)} (paired by seed; per seed {diffs}: higher in "
+             f"{(hybrid > own).sum()}, lower in {(hybrid < own).sum()}); {_start_states(runs, records)}."]  # fmt: skip
+    acts = [r for r in records if r["method"] == "act"]
+    same = sorted(r["seed"] for r in acts) == [r["seed"] for r in runs]
+    if acts and same:
+        cell_act = np.array([r["final_success"] for r in sorted(acts, key=lambda r: r["seed"])])
+        p = improvement_interval(hybrid, cell_act)
+        lines.append(f"  Against the cell's ACT records (IQM {_iqm(cell_act)}, independent): "
+                     f"{_ci(iqm_difference_interval(hybrid, cell_act))}, P(improvement) {p[0]:.2f}.")  # fmt: skip
+    elif acts:
+        lines.append(f"  Against the cell's ACT records: not compared ({_seeds(runs)} vs "
+                     f"{_seeds(sorted(acts, key=lambda r: r['seed']))}).")  # fmt: skip
+    lines += _best_modes_line(records, method, runs)
+    return lines
+
+
+def _best_modes_line(records, method, runs) -> list[str]:
+    task = runs[0]["task"]
+    best, how = campaign.best_modes(records, task), campaign.chosen_on(records, task)
+    if method not in best or "act" not in best:
+        return []
+    mine, act = campaign._mode_runs(records, method, task), campaign._mode_runs(records, "act", task)
+    if sorted(r["seed"] for r in mine) != sorted(r["seed"] for r in act):
+        return [f"  Each at its best execution mode: not compared ({_seeds(mine)} with modes vs "
+                f"{_seeds(sorted(act, key=lambda r: r['seed']))})."]  # fmt: skip
+    d = iqm_difference_interval(
+        *(campaign._mode_scores(records, m, task, best[m][0]) for m in (method, "act"))
+    )
+    chosen = (
+        "chosen on the validation start states"
+        if {how[method], how["act"]} == {"validation"}
+        else (
+            "**chosen in-sample**, on the very start states they are scored on (no validation results in these records)"
+        )
+    )
+    return [f"  Each at its best execution mode (hybrid {best[method][0]}, ACT {best['act'][0]}; {chosen}), against "
+            f"the cell's ACT records: {_ci(d)}."]  # fmt: skip
+
+
+def acting_only(records) -> list[str]:
+    a, b = _runs(records, "cqnas_k4_act_prior_pref"), _runs(records, "cqnas_k4_act_prior_pref_acting")
+    if not a or not b:
+        return []
+    if [r["seed"] for r in a] != [r["seed"] for r in b]:
+        return [
+            f"Acting only against the bootstrap proposal: not compared ({_seeds(a)} vs {_seeds(b)}).",
+            "",
+        ]
+    sa, sb = (np.array([r["final_success"] for r in x]) for x in (a, b))
+    p = improvement_interval(sa, sb)
+    per = lambda xs: " / ".join(f"{x:.2f}" for x in xs)  # noqa: E731
+    shares = [e.get("bc_share") for r in b for e in [_offline_end(r)] if e]
+    at1k = [e.get("bc_share") for r in b for e in [_curve_at(r, 1000)] if e]
+    return [f"**Without the bootstrap proposal** (acting only; the TD target bootstraps from the critic's own greedy "
+            f"sequence): {_seeds(b)} end at {per(sb)} against {per(sa)} with it; IQM {_iqm(sb)}; with - "
+            f"without {_ci(iqm_difference_interval(sa, sb))}, P(improvement) {p[0]:.2f} ({len(sa)} + {len(sb)} "
+            f"seeds). ACT's share of the evaluation's decisions: {_range(shares)} after the offline phase, "
+            f"{_range(at1k)} at 1k env steps.", ""]  # fmt: skip
+
+
+def early_online(records) -> list[str]:
+    """BC's share of the evaluation's decisions and success, after the offline phase and at 1k env steps."""
+    lines = []
+    for method in METHODS:
+        runs = _runs(records, method)
+        ends = [(_offline_end(r), _curve_at(r, 1000)) for r in runs]
+        ends = [(o, e) for o, e in ends if o and e]
+        if not ends:
+            continue
+        lines.append(f"- {METHODS[method]}: ACT's share of the evaluation's decisions {_range([o.get('bc_share') for o, _ in ends])} "
+                     f"after the offline phase, {_range([e.get('bc_share') for _, e in ends])} at 1k env steps; success "
+                     + ", ".join(f"{o['success_rate']:.2f} -> {e['success_rate']:.2f}" for o, e in ends)
+                     + f" ({_seeds(runs)}).")  # fmt: skip
+    return (
+        ["After the offline phase and at the first online evaluation (1k env steps):", "", *lines, ""]
+        if lines
+        else []
+    )
+
+
+def act_retrained(cells) -> list[str]:
+    """The hybrids' ACTs against the cell's ACT records: the same seed, trained again where the hybrid ran."""
+    rows = []
+    for (noise, task), records in cells.items():
+        for method in METHODS:
+            for r in _runs(records, method):
+                a = _act_record(records, r["seed"])
+                if a is None:
+                    continue
+                earlier = (a.get("earlier_run") or {}).get("final_success")
+                if r["act_success"] != a["final_success"]:
+                    rows.append(f"| {task} {noise} | {METHODS[method]} | {r['seed']} | {r['act_success']:.2f} | "
+                                f"{a['final_success']:.2f} | {_f(earlier)} |")  # fmt: skip
+    head = ["Where a hybrid's ACT (trained again by the hybrid's launch, on its machine) ended elsewhere than the cell's "
+            "ACT record of the same seed; every other hybrid's ACT has its cell's ACT record's success rate:", "",
+            "| cell | run | seed | the hybrid's ACT | the cell's ACT record | that record's earlier_run |",
+            "| --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    return (
+        [*head, *rows, ""] if rows else ["Every hybrid's ACT has its cell's ACT record's success rate.", ""]
+    )
+
+
+def cost(cells) -> list[str]:
+    runs = [r for records in cells.values() for r in records if r["method"] in METHODS]
+    critic = [r.get("critic_wall_s") for r in runs]
+    act = [r.get("act_train_wall_s") for r in runs]
+    return ["## Cost", "", f"Wall-clock over the {len(runs)} BC-prior runs (two jobs at a time on 2-core CPUs): the critic "
+            f"part {_range(critic, 0)} s, its ACT's training {_range(act, 0)} s. Per update and per acting step: "
+            "[bc_prior_notes.md](bc_prior_notes.md) and [bench/README.md](../../bench/README.md).", ""]  # fmt: skip
+
+
+def report(results: Path) -> list[str]:
+    cells = load(results / "campaign")
+    any_run = next(r for records in cells.values() for r in records if r["method"] in METHODS)
+    lines = [
+        "# CQN-AS with ACT as a BC prior (IBRL-style), on the campaign's cells",
+        "",
+        "Generated by `experiments/bc_prior_report.py` from the records under campaign/ (do not edit by hand).",
+        "",
+        "The question: a user who already has a LeRobot ACT policy fine-tunes online with the action-sequence "
+        "critic choosing, by its Q, between its own greedy sequence and the first K actions of ACT's chunk (acting "
+        "and TD target, as IBRL does; `--policy.bc_policy_path`, [docs/usage.md](../../docs/usage.md)). Does it beat "
+        "the ACT it started from? Same recipe and budget as the campaign ([README.md](README.md)): CQN-AS K=4, "
+        f"{any_run['updates']} updates over {any_run['env_steps']} online env steps, "
+        f"{len(any_run['final_successes'])} held-out evaluation episodes. Each run trains its cell's ACT (the "
+        "campaign's ACT settings) where it is not on disk; its training counts in the run's wall-clock. Methods: "
+        "`cqnas_k4_act_prior` (IBRL's argmax), `cqnas_k4_act_prior_pref` (`--policy.bc_preference=0.01`: ACT's "
+        "sequence unless the critic's is better by the demo margin), `cqnas_k4_act_prior_pref_acting` (the same, "
+        "acting only). Records: `<noise>/runs/state/cqnas_k4_act_prior*/`; curves and the campaign's tables: "
+        "[summary.md](summary.md).",
+        "",
+        "```bash",
+        ".venv/bin/python experiments/campaign.py --seeds 5 --tasks push-v3 pick-place-v3 --noises noisy \\",
+        "  --methods act cqnas_k4_act_prior cqnas_k4_act_prior_pref --pass --set policy.use_dueling=false \\",
+        "  --set policy.use_distributional=false --set policy.backup=n_step --set policy.n_step=3 \\",
+        "  --set policy.critic_target_tau=1.0 --set policy.critic_target_update_freq=100 --set utd_ratio=0.5 \\",
+        "  --set policy.padded_steps=mask",
+        "```",
+        "",
+        *status(cells),
+        '"Its ACT" is the ACT the hybrid started from (its record\'s `act_success`); "the cell\'s ACT records" are '
+        "the campaign's ACT runs of the same seeds, which can be another training of the same seed (next section).",
+        "",
+    ]
+    for (noise, task), records in cells.items():
+        lines += [f"## {task}, {noise} demos", "", *run_table(records)]
+        for method in METHODS:
+            if _runs(records, method):
+                lines += method_summary(records, method)
+        lines += ["", *early_online(records), *acting_only(records)]
+    lines += ["## The ACTs the hybrids started from", "", *act_retrained(cells), *cost(cells)]
+    lines += ["Not in the records (measured on one checkpoint, or by the speed benchmark): why IBRL's plain argmax "
+              "rarely takes ACT's sequence, and the cost per update and per acting step: "
+              "[bc_prior_notes.md](bc_prior_notes.md)."]  # fmt: skip
+    return lines
+
+
+def main(argv: list[str] | None = None) -> list[str]:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--results", type=Path, default=ROOT / "results", help="the folder holding campaign/")
+    p.add_argument("--out", type=Path, default=ROOT / "results/campaign/bc_prior.md")
+    args = p.parse_args(argv)
+    lines = report(args.results)
+    write_text(args.out, "\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return lines
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,151 @@
+"""The evidence in results/: records that mean the same on a clone (no absolute paths), intervals that are the
+bootstrap's exact distribution, best execution modes chosen out of sample, comparisons of equal seed sets only,
+records that keep what they replace, and write-ups that are exactly what their generators make of the records."""
+
+import itertools
+import json
+import re
+
+import numpy as np
+import pytest
+
+from experiments import bc_prior_report, campaign, reviewers_questions
+from experiments.common import ROOT
+from experiments.common.files import relative_paths, resolve
+from experiments.common.stats import (
+    improvement_interval,
+    iqm_difference_interval,
+    iqm_interval,
+    paired_difference_interval,
+)
+from experiments.relativize_records import record_files
+
+RESULTS = ROOT / "results"
+ABSOLUTE = re.compile(r"(^|[\s=:'\"(\[,])/[A-Za-z_.]")
+
+
+def _strings(value):
+    if isinstance(value, str):
+        yield value
+    elif isinstance(value, dict):
+        for v in value.values():
+            yield from _strings(v)
+    elif isinstance(value, list):
+        for v in value:
+            yield from _strings(v)
+
+
+def test_no_record_under_results_holds_an_absolute_path():
+    offending = {}
+    for path in record_files(RESULTS):
+        hits = [s for s in _strings(json.loads(path.read_text())) if "/work/" in s or ABSOLUTE.search(s)]
+        if hits:
+            offending[str(path.relative_to(ROOT))] = hits[0][:200]
+    assert not offending, (
+        f"{len(offending)} records hold absolute paths (experiments/relativize_records.py): {offending}"
+    )
+
+
+def test_paths_under_the_root_become_relative_and_others_stay():
+    root = "/x/checkout"
+    record = {"run_dir": f"{root}/outputs/a", "n": 0.1, "list": [f"{root}", "/elsewhere/b"],
+              "command": f"PYTHONPATH={root}:{root} lerobot-eval --policy.path={root}/outputs/p --o={root}2/q"}  # fmt: skip
+    out = relative_paths(record, roots=[root])
+    assert out == {"run_dir": "outputs/a", "n": 0.1, "list": [".", "/elsewhere/b"],
+                   "command": f"PYTHONPATH=. lerobot-eval --policy.path=outputs/p --o={root}2/q"}  # fmt: skip
+    assert resolve("outputs/a") == ROOT / "outputs/a" and str(resolve("/abs/b")) == "/abs/b"
+
+
+def _brute(stat, *groups):
+    """The statistic over every ordered resample of every group, and numpy's percentiles of it."""
+    values = [stat(*(g[list(idx)] for g, idx in zip(groups, combo)))
+              for combo in itertools.product(*(itertools.product(range(len(g)), repeat=len(g)) for g in groups))]  # fmt: skip
+    return np.percentile(values, [2.5, 97.5])
+
+
+def test_intervals_enumerate_every_bootstrap_resample():
+    from scipy.stats import trim_mean
+
+    iqm = lambda x: trim_mean(x, 0.25)  # noqa: E731
+    a, b = np.array([0.2, 0.5, 0.45, 0.9]), np.array([0.1, 0.35, 0.3])
+    assert iqm_interval(a)[1:] == pytest.approx(_brute(iqm, a))
+    assert iqm_difference_interval(a, b)[1:] == pytest.approx(_brute(lambda x, y: iqm(x) - iqm(y), a, b))
+    p = lambda x, y: np.mean((x[:, None] > y[None]) + 0.5 * (x[:, None] == y[None]))  # noqa: E731
+    assert improvement_interval(a, b)[1:] == pytest.approx(_brute(p, a, b))
+    c = np.array([0.3, 0.5, 0.4, 0.7])
+    pairs = np.stack([a, c], 1)
+    paired = _brute(lambda x: iqm(x[:, 0]) - iqm(x[:, 1]), pairs)
+    assert paired_difference_interval(a, c)[1:] == pytest.approx(paired)
+    # the campaign's CQN on pick-place-v3 noisy: 2000 fixed draws gave an upper bound of 0.48
+    assert iqm_interval(np.array([0.55, 0.35, 0.25, 0.45, 0.30]))[2] == pytest.approx(0.5167, abs=1e-4)
+
+
+def _record(method, seed, final, modes=None, validation=None, task="push-v3", **extra):
+    r = {"setting": "state", "method": method, "label": method, "task": task, "seed": seed, "K": 4, "final_success": final,
+         "offline_success": final, "final_successes": [True] * round(20 * final) + [False] * (20 - round(20 * final)),
+         **extra}  # fmt: skip
+    if modes is not None:
+        r["modes"] = {m: {"success": s, "successes": []} for m, s in modes.items()}
+    if validation is not None:
+        r["modes_validation"] = {m: {"success": s, "successes": []} for m, s in validation.items()}
+    return r
+
+
+def test_the_best_mode_is_chosen_on_the_validation_start_states_only():
+    from experiments.common.modes import CQNAS_MODES
+
+    evaluation = {m: 0.5 for m in CQNAS_MODES} | {"first_action": 0.7}  # best on the reported episodes
+    validation = {m: 0.5 for m in CQNAS_MODES} | {"open_loop": 0.6}  # best where it is chosen
+    records = [_record("cqnas_k4", s, 0.5, evaluation, validation) for s in range(5)]
+    assert campaign.best_modes(records, "push-v3")["cqnas_k4"][0] == "open_loop"
+    assert campaign.chosen_on(records, "push-v3") == {"cqnas_k4": "validation"}
+    records[0].pop("modes_validation")  # one run without validation results: chosen in-sample, and said so
+    assert campaign.best_modes(records, "push-v3")["cqnas_k4"][0] == "first_action"
+    table = "\n".join(campaign.modes_tables(records, "push-v3"))
+    assert "**in-sample**" in table
+
+
+def test_methods_are_compared_only_on_the_same_seeds():
+    records = [_record("cqnas_k4", s, 0.5 + 0.05 * s) for s in range(5)]
+    records += [_record("act", s, 0.7) for s in range(5)] + [_record("cqn", s, 0.4) for s in (0, 1)]
+    rows = {(c["a"], c["b"]): c for c in campaign.comparisons(records, "push-v3")}
+    assert rows["cqnas_k4", "act"]["iqm_diff"] is not None
+    assert rows["cqnas_k4", "cqn"]["iqm_diff"] is None and rows["cqnas_k4", "cqn"]["n"] == (5, 2)
+
+
+def test_the_report_covers_a_task_outside_the_default_two(tmp_path, capsys):
+    """issue 40: --tasks reach-v3 trained and recorded, then the report crashed in plot_profiles."""
+    records = [_record(m, s, 0.5) for m in ("cqnas_k4", "act") for s in range(2)]
+    records = [{**r, "task": "reach-v3"} for r in records]
+    campaign.report({"noisy": records}, tmp_path)
+    assert (tmp_path / "profiles_noisy.png").is_file() and "## reach-v3, noisy demos" in (
+        tmp_path / "summary.md"
+    ).read_text()
+
+
+def test_a_record_replaced_keeps_every_earlier_result():
+    from experiments.common.runs import _results_of_policy_on_disk
+    from experiments.common.spec import Method, Run
+
+    run = Run("state", Method("act", "ACT", kind="act"), "push-v3", 0)
+    first = _record("act", 0, 0.75, command="c", wall_s=10.0)
+    again = {**_record("act", 0, 0.8, command="c", wall_s=12.0), "earlier_run": {"final_success": 0.75}}
+    again["modes"] = {"ensemble16": {"success": 0.7, "successes": [True] * 14 + [False] * 6}}
+    out = _results_of_policy_on_disk(run, again)
+    assert out["final_success"] == 0.7 and out["earlier_run"]["final_success"] == 0.8
+    assert out["earlier_run"]["earlier_run"] == {"final_success": 0.75} and out["wall_s"] is None
+    assert first["final_success"] == 0.75
+
+
+def test_the_write_ups_are_what_their_generators_make_of_the_records(tmp_path, monkeypatch, capsys):
+    """summary.md, reviewers.md and bc_prior.md regenerated from the committed records, byte for byte: every
+    number in them is computed from the records (plots left out: the text does not depend on them)."""
+    monkeypatch.setattr(campaign, "plot_curves", lambda *a, **k: None)
+    monkeypatch.setattr(campaign, "plot_profiles", lambda *a, **k: None)
+    campaign.report(campaign.load_records(RESULTS / "campaign"), tmp_path)
+    reviewers_questions.main(["--results", str(RESULTS), "--out", str(tmp_path / "reviewers.md")])
+    bc_prior_report.main(["--results", str(RESULTS), "--out", str(tmp_path / "bc_prior.md")])
+    for name in ("summary.md", "reviewers.md", "bc_prior.md"):
+        assert (tmp_path / name).read_text() == (RESULTS / "campaign" / name).read_text(), (
+            f"results/campaign/{name} is not what its generator makes of the records: regenerate it"
+        )
