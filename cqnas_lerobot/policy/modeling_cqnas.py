@@ -56,6 +56,7 @@ class CQNASPolicy(PreTrainedPolicy):
         # Optimizer steps seen by update(): saved with the weights, so lerobot-train --resume goes on with
         # the target-update schedule (hard copies every N updates) where the checkpoint left it.
         self.register_buffer("update_count", torch.zeros((), dtype=torch.long))
+        self._host_update_count: int | None = None  # update_count on the host, read once (update())
         # torch.compile of the update's loss graph and of the greedy chunk (acting); eager by default.
         self._compute_losses = (
             torch.compile(self.compute_losses) if c.use_torch_compile else self.compute_losses
@@ -142,24 +143,35 @@ class CQNASPolicy(PreTrainedPolicy):
         self._new_episode = mask if self._new_episode is None else self._new_episode | mask
         self._ensembler.reset_envs(mask)
 
+    def _load_from_state_dict(self, *args, **kwargs) -> None:
+        super()._load_from_state_dict(*args, **kwargs)
+        self._host_update_count = None  # a loaded update_count is read again
+
     @torch.no_grad()
     def update(self) -> None:
         """Polyak update of the target critic every `critic_target_update_freq` optimizer steps;
         lerobot-train calls it after every optimizer step."""
         self.update_count += 1
-        if int(self.update_count) % self.config.critic_target_update_freq:
+        # its host copy: reading the buffer (on the device) every update would sync with it
+        self._host_update_count = (
+            int(self.update_count) if self._host_update_count is None else self._host_update_count + 1
+        )
+        if self._host_update_count % self.config.critic_target_update_freq:
             return
         online = [p.data for p in self.critic.parameters()]
         target = [p.data for p in self.critic_target.parameters()]
         torch._foreach_lerp_(target, online, self.config.critic_target_tau)
 
     # ------------------------------------------------------------------------------------------- training
-    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
-        """(loss, metrics as Python floats: one host sync per metric, after the whole graph has run)."""
+    def forward(self, batch: dict[str, Tensor], host_metrics: bool = True) -> tuple[Tensor, dict]:
+        """(loss, metrics as Python floats, as lerobot-train logs them: one host sync per metric).
+        host_metrics=False: the metrics as detached tensors, synced only when logged (cqnas-train)."""
         batch = self.label_rewards(batch)
         if self.bc is not None and self.config.bc_in_target:
             batch = self.bc.with_bootstrap_proposal(batch, self.config.frame_stack - 1 + self.config.horizon)
         loss, metrics = self._compute_losses(batch)
+        if not host_metrics:
+            return loss, {k: v.detach() for k, v in metrics.items()}
         return loss, {k: v.item() for k, v in metrics.items()}
 
     def compute_losses(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:

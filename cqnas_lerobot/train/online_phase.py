@@ -22,6 +22,7 @@ from tqdm import tqdm
 from cqnas_lerobot.batch_layout import OBS_STATE
 from cqnas_lerobot.train.config import owed_updates, planned_updates
 from cqnas_lerobot.train.rollout import EpisodeRecord, rollout_step
+from cqnas_lerobot.train.run_log import host_metrics
 
 if TYPE_CHECKING:
     from cqnas_lerobot.data.sampler import EpisodeBuffer
@@ -125,7 +126,7 @@ class OnlinePhase:
         return self.actor.frames(self.actor.observe(obs, self.envs.tasks))
 
     def log_metrics(self, info: dict, sps: float) -> None:
-        s = self.state
+        s, info = self.state, host_metrics(info)
         if self.bc is not None:  # acting decisions since the last row that took BC's sequence
             info["bc_share_acting"] = self.bc.pop_share("explore")
         self.run_log.metrics({"phase": "online", "update": s["update"], "env_step": s["env_step"],

@@ -8,6 +8,8 @@ import os
 import threading
 from pathlib import Path
 
+import torch
+
 # A bare Figure draws with the Agg canvas: no pyplot, so importing this module leaves the user's backend
 # (a notebook's inline one) as it was.
 from matplotlib.figure import Figure
@@ -129,3 +131,13 @@ def plot_learning_curve(history: list[dict], path: Path) -> None:
     ax.set_title("cqnas-train learning curve")
     fig.tight_layout()
     replace_atomically(Path(path), lambda tmp: fig.savefig(tmp, dpi=100))
+
+
+def host_metrics(info: dict) -> dict:
+    """An update's metrics with its device tensors as Python floats, in one host sync (float32 -> float64 is
+    exact, so the values are .item()'s)."""
+    keys = [k for k, v in info.items() if isinstance(v, torch.Tensor)]
+    if not keys:
+        return info
+    values = torch.stack([info[k].double() for k in keys]).tolist()
+    return {**info, **dict(zip(keys, values, strict=True))}

@@ -48,7 +48,7 @@ from cqnas_lerobot.train.preflight import (
 )
 from cqnas_lerobot.train.replay import ReplayMixer, empty_like
 from cqnas_lerobot.train.rollout import Actor, observe
-from cqnas_lerobot.train.run_log import RunLog
+from cqnas_lerobot.train.run_log import RunLog, host_metrics
 from cqnas_lerobot.train.stopping import checkpoint_on_error, children_ignore_ctrl_c
 
 log = logging.getLogger("cqnas-train")
@@ -194,7 +194,9 @@ class Trainer(Checkpointing):
         raw = self.replay.sample(self.cfg.batch_size, self.rng)
         batch = self.pre(raw)  # LeRobot's converters drop the layout's other keys: carried around them
         batch.update({k: raw[k].to(self.device) for k in CARRIED_KEYS if k in raw})
-        loss, info = self.model(batch)  # CQNASPolicy.forward (through DDP: gradients averaged over processes)
+        # CQNASPolicy.forward (through DDP: gradients averaged over processes); its metrics stay on the device
+        # until a row is logged (host_metrics): no host sync per update
+        loss, info = self.model(batch, host_metrics=False)
         self.optimizer.zero_grad(set_to_none=True)
         self.accelerator.backward(loss)
         if self.grad_clip:
@@ -202,7 +204,7 @@ class Trainer(Checkpointing):
         self.optimizer.step()
         self.policy.update()  # Polyak target critic
         self.state["update"] += 1
-        return {"loss": loss.item(), **info}
+        return {"loss": loss.detach(), **info}
 
     # ---------------------------------------------------------------------------------- eval & checkpoint
     def evaluate(self, phase: str, final: bool = False) -> dict:
@@ -302,6 +304,7 @@ class Trainer(Checkpointing):
                 info = self.update()
                 bar.update(1)
                 if self.is_main and (s["update"] % cfg.log_freq == 0 or s["update"] == cfg.offline_steps):
+                    info = host_metrics(info)
                     ups = (s["update"] - n0) / (time.perf_counter() - t0)
                     procs = self.accelerator.num_processes  # each samples its own batch (DDP)
                     self.log.metrics({"phase": "offline", "update": s["update"], "updates_per_s": ups,
