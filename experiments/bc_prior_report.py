@@ -253,6 +253,81 @@ def cost(cells) -> list[str]:
             "[bc_prior_notes.md](bc_prior_notes.md) and [bench/README.md](../../bench/README.md).", ""]  # fmt: skip
 
 
+PILOT = Path("proposals_pilot/noisy/runs/state")  # under results/campaign/: issue 41's pilot, pick-place-v3
+PILOT_METHODS = {
+    "cqnas_k4_act_prior_pref_perturb6": "+ 6 perturbed chunks (std 0.1)",
+    "cqnas_k4_act_prior_pref_bconly2000": "ACT alone for the first 2000 env steps",
+    "cqnas_k4_act_prior_pref_box0.2": "+ the critic's search within +-0.2 of the chunk",
+    "cqnas_k4_act_prior_pref": "preference 0.01 alone (the control)",
+}
+
+
+def _paired_states(runs) -> tuple[float, float, float] | None:
+    """Hybrid - its own ACT over every (seed, start state) pair: mean and a 95% bootstrap interval over the
+    pairs (10k draws, fixed seed); None where a record lacks its ACT's per-episode outcomes."""
+    pairs = [
+        float(h) - float(a)
+        for r in runs
+        if r.get("act_successes")
+        for h, a in zip(r["final_successes"], r["act_successes"], strict=True)
+    ]
+    if not pairs or len(pairs) != sum(len(r["final_successes"]) for r in runs):
+        return None
+    x = np.asarray(pairs)
+    draws = np.random.default_rng(0).integers(0, len(x), (10_000, len(x)))
+    lo, hi = np.percentile(x[draws].mean(1), [2.5, 97.5])
+    return float(x.mean()), float(lo), float(hi)
+
+
+def pilot(results: Path) -> list[str]:
+    """Issue 41's pilot: several candidates per state and a BC-only warm-up, against each seed's own ACT."""
+    root = results / "campaign" / PILOT
+    records = [json.loads(p.read_text()) for p in sorted(root.glob("*/pick-place-v3/seed*.json"))]
+    if not any(r["method"] in PILOT_METHODS for r in records):
+        return []
+    lines = ["## Several candidates per state, and a BC-only warm-up: the pilot (pick-place-v3, noisy)", "",
+             "The same recipe and budget as above, on the cell where the online phase added nothing; every hybrid "
+             "of a seed starts from the same ACT (its folder and per-episode outcomes in the record), so "
+             "'hybrid - ACT' is paired by start state. Records: "
+             f"[{PILOT}](proposals_pilot/noisy/runs/state/); command: `experiments/main_comparison.py --seeds 0,1 "
+             "--tasks pick-place-v3 --pixel_tasks none --noise noisy --methods <method> --offline_steps 300 "
+             "--online_steps 10000 --eval_freq 1000 --eval_episodes 20 --records "
+             "results/campaign/proposals_pilot/noisy --eval_modes` with the `--set` flags above.", "",
+             "| run | seed | its ACT | after the offline phase | at 1k | lowest online evaluation | at the end | "
+             "online gain | hybrid - its ACT | BC's sequence taken, online mean: acting / target | critic wall-clock |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    summary = []
+    for method, name in PILOT_METHODS.items():
+        runs = _runs(records, method)
+        for r in runs:
+            online = [e["success_rate"] for e in r.get("curve") or [] if e["phase"] == "online"]
+            at1k, acting_target = _curve_at(r, 1000), campaign.bc_share_means(r)
+            lines.append(f"| {name} | {r['seed']} | {r['act_success']:.2f} | {r['offline_success']:.2f} | "
+                         f"{_f(at1k and at1k['success_rate'])} | {_f(min(online, default=None))} | "
+                         f"{r['final_success']:.2f} | {r['final_success'] - r['offline_success']:+.2f} | "
+                         f"{r['final_success'] - r['act_success']:+.2f} | {_f(acting_target[0])} / "
+                         f"{_f(acting_target[1])} | {r.get('critic_wall_s') or 0:.0f} s |")  # fmt: skip
+        if not runs:
+            continue
+        offline = np.mean([r["offline_success"] for r in runs])
+        steps = sorted({e["env_step"] for r in runs for e in r["curve"] if e["phase"] == "online"})
+        means = [np.mean([(_curve_at(r, t) or {}).get("success_rate", np.nan) for r in runs]) for t in steps]
+        low = int(np.nanargmin(means))
+        paired = _paired_states(runs)
+        summary.append(
+            f"- **{name}** ({_seeds(runs)}): mean at the end {np.mean([r['final_success'] for r in runs]):.2f}; "
+            f"online gain {np.mean([r['final_success'] - r['offline_success'] for r in runs]):+.2f} (goal >= "
+            f"+0.10); lowest evaluation (mean over seeds) {means[low]:.2f} at {steps[low]} env steps against "
+            f"{offline:.2f} after the offline phase (goal: >= {offline - 0.05:.2f}); hybrid - its own ACT "
+            f"{np.mean([r['final_success'] - r['act_success'] for r in runs]):+.2f}"
+            + (f", per start state {_ci(paired)} over {len(runs) * len(runs[0]['final_successes'])} pairs"
+               if paired else "") + " (goal >= +0.10)."
+        )  # fmt: skip
+    return [*lines, "", *summary, "",
+            "Two seeds: a pilot that ranks the candidates, not a claim; the intervals are over start states of "
+            "two seeds and do not cover seed-to-seed variation.", ""]  # fmt: skip
+
+
 def report(results: Path) -> list[str]:
     cells = load(results / "campaign")
     any_run = next(r for records in cells.values() for r in records if r["method"] in METHODS)
@@ -292,6 +367,7 @@ def report(results: Path) -> list[str]:
             if _runs(records, method):
                 lines += method_summary(records, method)
         lines += ["", *early_online(records), *acting_only(records)]
+    lines += pilot(results)
     lines += ["## The ACTs the hybrids started from", "", *act_retrained(cells), *cost(cells)]
     lines += ["Not in the records (measured on one checkpoint, or by the speed benchmark): why IBRL's plain argmax "
               "rarely takes ACT's sequence, and the cost per update and per acting step: "

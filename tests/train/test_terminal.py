@@ -56,9 +56,9 @@ def test_failure_termination_reaches_the_loss(reach_state_dataset, tmp_path):
         seen["raw"] = sample(*a, **kw)
         return seen["raw"]
 
-    def model_spy(batch):
+    def model_spy(batch, **kwargs):
         seen["batch"] = batch
-        return model(batch)
+        return model(batch, **kwargs)
 
     trainer.replay.sample, trainer.model = sample_spy, model_spy
     for _ in range(20):  # until a batch holds rows of the failed episode
