@@ -35,7 +35,7 @@ PRETRAINED_DIR = "pretrained_model"
 TRAINING_STATE_DIR = "training_state"
 RUN_STATE_FILE = "run_state.json"
 BUFFER_FILE = "online_buffer.npz"
-LEGACY_STATE_FILE = "training_state.pt"  # the pickle of checkpoints before manifests (checkpoint_legacy.py)
+LEGACY_STATE_FILE = "training_state.pt"  # the pickle of checkpoints before manifests: refused, never read
 
 
 def _is_plain(value) -> bool:
@@ -135,8 +135,16 @@ def checkpoint_folders(root: Path) -> list[Path]:
 
 
 def is_legacy(folder: Path) -> bool:
-    """Written before manifests: its training state is a pickle (checkpoint_legacy.py)."""
+    """Written before manifests: its training state is a pickle, which this version does not read."""
     return (folder / LEGACY_STATE_FILE).is_file() and not (folder / manifest.MANIFEST_FILE).exists()
+
+
+def legacy_refusal(folder: Path) -> str:
+    return (
+        f"{folder} keeps its training state in {LEGACY_STATE_FILE}, a pickle from a cqnas-train before "
+        f"checkpoint manifests, which this version does not read (a pickle can run code when read): start a "
+        f"new run from its weights with --policy.path={folder / PRETRAINED_DIR}"
+    )
 
 
 def newest_usable(run_dir: Path) -> tuple[Path | None, list[tuple[str, str]]]:

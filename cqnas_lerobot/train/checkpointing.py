@@ -12,7 +12,6 @@ from safetensors.torch import load_file
 
 from cqnas_lerobot.cli_errors import UserError
 from cqnas_lerobot.train import checkpoint as ckpt
-from cqnas_lerobot.train import checkpoint_legacy as legacy
 from cqnas_lerobot.train import resume as resuming
 from cqnas_lerobot.train import stopping
 from cqnas_lerobot.train.replay import buffer_arrays, buffer_from_arrays
@@ -62,14 +61,8 @@ class Checkpointing:
         fits the budgets, or that a fresh start was asked for). Nothing in the run folder is written before
         the restore has succeeded; `set_aside` and `report_resume` then tidy the folder and the logs."""
         chosen, skipped = ckpt.newest_usable(self.run_dir)
-        old_format = chosen is not None and ckpt.is_legacy(chosen)
-        self.accelerator.wait_for_everyone()  # every process has chosen before the main one converts
-        if old_format:
-            if not self.cfg.trust_checkpoint:
-                raise UserError(legacy.refusal(chosen))
-            if self.is_main:
-                legacy.convert(chosen, self.optimizer)
-            self.accelerator.wait_for_everyone()
+        if chosen is not None and ckpt.is_legacy(chosen):
+            raise UserError(ckpt.legacy_refusal(chosen))
         if chosen is not None:
             self.restore(chosen)
         # a finished phase whose budget grew runs on (on every process: it changes the state)

@@ -66,9 +66,8 @@ class CQNASTrainConfig:
     allow_fresh_start: with `resume`, start from scratch in `output_dir` when it holds no checkpoint that
         loads completely (a job relaunched by a scheduler) instead of refusing; nothing is deleted: what an
         earlier run left there is moved to `<output_dir>/before_fresh_start_<time>/`.
-    trust_checkpoint: with `resume`, read a checkpoint written by an older cqnas-train, whose training state
-        is a pickle (`training_state.pt`), and convert it once to safetensors + JSON. Only for a run folder
-        you trust: a pickle can run code when read, so without this flag such a checkpoint is refused.
+    trust_checkpoint: Ignored (kept so that train_config.json files that hold it still load): checkpoints
+        from before manifests (a pickle, `training_state.pt`) are refused, never read.
     seed: seeds torch, numpy and the online envs; evaluation uses seeds from `eval_seed` on (held out).
     offline_steps: gradient updates on the demonstrations only (BC + Q pretraining).
     online_steps: environment steps of online fine-tuning (summed over the parallel envs).

@@ -33,20 +33,12 @@ def _write_atomically(path: Path, cfg) -> None:
 
 def write_train_config(run_dir: Path, cfg, resume: bool = False) -> Path:
     """The run's config: in place for a new run; staged for a resume (put in place by the next checkpoint,
-    `promote_pending`). `cfg.trust_checkpoint` is never recorded (trust is given per launch). Returns the
-    path written."""
+    `promote_pending`). Returns the path written."""
     run_dir = Path(run_dir)
     target = run_dir / (
         PENDING_NAME if resume and (run_dir / TRAIN_CONFIG_NAME).is_file() else TRAIN_CONFIG_NAME
     )
-    trusted = getattr(cfg, "trust_checkpoint", False)
-    if trusted:
-        cfg.trust_checkpoint = False
-    try:
-        _write_atomically(target, cfg)
-    finally:
-        if trusted:
-            cfg.trust_checkpoint = trusted
+    _write_atomically(target, cfg)
     return target
 
 

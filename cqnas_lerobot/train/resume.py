@@ -22,7 +22,6 @@ import draccus
 
 from cqnas_lerobot.cli_errors import UserError
 from cqnas_lerobot.train import checkpoint as ckpt
-from cqnas_lerobot.train import checkpoint_legacy as legacy
 from cqnas_lerobot.train.config_file import TRAIN_CONFIG_NAME
 from cqnas_lerobot.train.export import repair_export
 
@@ -151,11 +150,8 @@ def check_resume(cfg) -> None:
         )
     check_same_run(cfg, last)
     if ckpt.is_legacy(last):
-        if not cfg.trust_checkpoint:
-            raise UserError(legacy.refusal(last))
-        s = legacy.read_legacy(last)["state"]  # read without running code; converted when the run starts
-    else:
-        s = ckpt.load_counters(last)
+        raise UserError(ckpt.legacy_refusal(last))
+    s = ckpt.load_counters(last)
     offline = final_eval(s, "offline")
     offline_updates = offline["update"] if offline else s["update"]
     if cfg.offline_steps < offline_updates:

@@ -35,7 +35,8 @@ from cqnas_lerobot.data.loader import OfflineData, load_dataset, policy_stats
 from cqnas_lerobot.envs.lerobot_envs import action_bounds, env_processors, make_online_envs
 from cqnas_lerobot.policy import CQNASPolicy
 from cqnas_lerobot.train.checkpointing import Checkpointing
-from cqnas_lerobot.train.config import TRAIN_CONFIG_NAME, CQNASTrainConfig
+from cqnas_lerobot.train.config import CQNASTrainConfig
+from cqnas_lerobot.train.config_file import write_train_config
 from cqnas_lerobot.train.evaluate import evaluate
 from cqnas_lerobot.train.export import export_policy, push_policy
 from cqnas_lerobot.train.online_phase import OnlinePhase
@@ -242,10 +243,8 @@ class Trainer(Checkpointing):
         if self.is_main:
             moved = self.set_aside() if cfg.resume else ""
             self.run_dir.mkdir(parents=True, exist_ok=True)
-            trusted, cfg.trust_checkpoint = cfg.trust_checkpoint, False  # trust is given per launch, not kept
-            with open(self.run_dir / TRAIN_CONFIG_NAME, "w") as f, draccus.config_type("json"):
-                draccus.dump(cfg, f, indent=2)
-            cfg.trust_checkpoint = trusted
+            # a resume's config is staged until its first checkpoint is saved (config_file.py)
+            write_train_config(self.run_dir, cfg, resume=cfg.resume)
             self.log = RunLog(
                 self.run_dir, draccus.encode(cfg), cfg.tensorboard, cfg.wandb, cfg.wandb_project
             )

@@ -1,8 +1,6 @@
-"""Checkpoints that cannot run code (issue 30): the training state is safetensors + JSON; an old pickled
-`training_state.pt` is refused in one line, and converted once (without unpickling code) only with
---trust_checkpoint=true; the conversion keeps the exact state."""
+"""Checkpoints that cannot run code: the training state is safetensors + JSON; a checkpoint of an older
+cqnas-train (a pickled `training_state.pt`) is refused in one line, never read."""
 
-import json
 import random
 import shutil
 import sys
@@ -68,8 +66,7 @@ class CreatesAFile:
         return open, (self.path, "w")
 
 
-@pytest.mark.parametrize("trust", [False, True], ids=["default", "trust_checkpoint"])
-def test_a_pickle_that_would_run_code_is_not_run(reach_state_dataset, tmp_path, monkeypatch, capfd, trust):
+def test_a_pickle_that_would_run_code_is_not_run(reach_state_dataset, tmp_path, monkeypatch, capfd):
     out, marker = tmp_path / "run", tmp_path / "pwned"
     folder = out / "checkpoints" / "0000010_0000000"
     folder.mkdir(parents=True)
@@ -77,16 +74,12 @@ def test_a_pickle_that_would_run_code_is_not_run(reach_state_dataset, tmp_path, 
     torch.save({"state": state, "optimizer": {}, "rng": CreatesAFile(marker)}, folder / LEGACY_FILE)
     (folder.parent / "last").symlink_to(folder.name)  # as an older cqnas-train left it
 
-    extra = ["--resume=true", *(["--trust_checkpoint=true"] if trust else [])]
-    code, err = run_main(monkeypatch, capfd, cli_args(reach_state_dataset, out, *extra))
+    code, err = run_main(monkeypatch, capfd, cli_args(reach_state_dataset, out, "--resume=true"))
     assert not marker.exists()  # the pickle's code never ran
     assert code == 1 and len(lines(err)) == 1, err  # refused in one line, no traceback
     line = err.strip()
     assert line.startswith("cqnas-train: error: ") and str(folder) in line
-    if trust:  # read with the weights-only unpickler: it holds more than tensors and numbers
-        assert "cannot be converted" in line and "--policy.path=" in line
-    else:
-        assert "pickle" in line and "--trust_checkpoint=true" in line
+    assert "does not read" in line and f"--policy.path={folder / ckpt.PRETRAINED_DIR}" in line
     assert (folder / LEGACY_FILE).is_file()  # nothing deleted either
 
 
@@ -111,7 +104,7 @@ def to_legacy_format(folder: Path, trainer) -> None:
     (folder / MANIFEST_FILE).unlink()
 
 
-def test_an_old_checkpoint_is_converted_once_when_trusted_and_resumes_exactly(
+def test_an_old_checkpoint_is_refused_before_anything_is_written(
     reach_state_dataset, tmp_path, monkeypatch, capfd
 ):
     from cqnas_lerobot.train.checkpoint_manifest import damage
@@ -125,42 +118,11 @@ def test_an_old_checkpoint_is_converted_once_when_trusted_and_resumes_exactly(
         assert (newest / ckpt.TRAINING_STATE_DIR / name).is_file(), name
 
     reference = cli.Trainer(small_config(reach_state_dataset, out, resume=True))
-    reference.restore(newest)
-    expected = {
-        "state": json.loads(json.dumps(reference.state)),
-        "optimizer": reference.optimizer.state_dict()["state"],
-        "torch_rng": torch.get_rng_state(),
-        "np_global": np.random.get_state()[1].copy(),
-        "python": random.getstate(),
-        "np_rng": reference.rng.bit_generator.state,
-    }
     to_legacy_format(newest, reference)
     config_before = (out / "train_config.json").read_bytes()
-
     code, err = run_main(
         monkeypatch, capfd, ["--config_path=" + str(out / "train_config.json"), "--resume=true"]
     )
-    assert code == 1 and len(lines(err)) == 1 and "--trust_checkpoint=true" in err, err
+    assert code == 1 and len(lines(err)) == 1 and "does not read" in err, err
     assert (out / "train_config.json").read_bytes() == config_before  # refused before anything was written
-
-    # trusted: converted in place, then restored from the new files to the same state
-    trainer = cli.Trainer(small_config(reach_state_dataset, out, resume=True, trust_checkpoint=True))
-    random.seed(0), np.random.seed(0), torch.manual_seed(0)  # the restore must bring the RNGs back
-    trainer.resume()
-    assert not (newest / ckpt.LEGACY_STATE_FILE).exists() and damage(newest) is None
-    assert "converted" in capfd.readouterr().err
-    assert trainer.state == expected["state"]
-    assert trainer.rng.bit_generator.state == expected["np_rng"]
-    assert torch.equal(torch.get_rng_state(), expected["torch_rng"])
-    assert np.array_equal(np.random.get_state()[1], expected["np_global"])
-    assert random.getstate()[:2] == expected["python"][:2]
-    for index, state in expected["optimizer"].items():
-        for key, value in state.items():
-            torch.testing.assert_close(
-                trainer.optimizer.state_dict()["state"][index][key], value, rtol=0, atol=0
-            )
-
-    # and the CLI goes on from it, as from any checkpoint; the trust is not written into the run's config
-    summary = cli.train(small_config(reach_state_dataset, out, resume=True, online_steps=30))
-    assert summary["updates"] == 36 and summary["online_steps"] == 30
-    assert json.loads((out / "train_config.json").read_text())["trust_checkpoint"] is False
+    assert (newest / ckpt.LEGACY_STATE_FILE).is_file()

@@ -12,7 +12,6 @@ from cqnas_lerobot.train.config_file import PENDING_NAME, promote_pending, read_
 @dataclass
 class Config:
     online_steps: int = 20
-    trust_checkpoint: bool = False
 
 
 def recorded(run) -> dict:
@@ -22,10 +21,10 @@ def recorded(run) -> dict:
 def test_a_resume_stages_its_config_until_a_checkpoint_is_saved(tmp_path):
     write_train_config(tmp_path, Config())
     assert recorded(tmp_path)["online_steps"] == 20 and not (tmp_path / PENDING_NAME).exists()
-    staged = write_train_config(tmp_path, Config(online_steps=30, trust_checkpoint=True), resume=True)
+    staged = write_train_config(tmp_path, Config(online_steps=30), resume=True)
     assert staged.name == PENDING_NAME
     assert recorded(tmp_path)["online_steps"] == 20  # the record: what the checkpoints ran toward
-    assert json.loads(staged.read_text())["trust_checkpoint"] is False  # trust is per launch
+    assert json.loads(staged.read_text())["online_steps"] == 30
     assert promote_pending(tmp_path)  # checkpoint.save_checkpoint does this once a checkpoint is in place
     assert recorded(tmp_path)["online_steps"] == 30 and not promote_pending(tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["train_config.json"]

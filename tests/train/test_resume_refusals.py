@@ -135,6 +135,7 @@ def test_a_full_disk_during_a_checkpoint_write_is_one_line_and_the_run_resumes(
     def full(path, **arrays):
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
+    before = json.loads((run / "train_config.json").read_text())["online_steps"]
     real_savez = ckpt.np.savez
     monkeypatch.setattr(ckpt.np, "savez", full)
     args = [f"--config_path={run / 'train_config.json'}", "--resume=true", "--online_steps=30"]
@@ -150,7 +151,8 @@ def test_a_full_disk_during_a_checkpoint_write_is_one_line_and_the_run_resumes(
         in line
     )
     assert checkpoints(run) == CHECKPOINTS and not list((run / "checkpoints").glob(".tmp-*"))
-    json.loads((run / "train_config.json").read_text())  # whole, whatever it says
+    # whole, and still the budget its checkpoints ran toward: the new one is staged until a checkpoint is saved
+    assert json.loads((run / "train_config.json").read_text())["online_steps"] == before
     monkeypatch.setattr(ckpt.np, "savez", real_savez)
 
     code, out, err = run_main(monkeypatch, capsys, args)
