@@ -24,11 +24,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 @pytest.mark.timeout(1200)  # the suite's slowest test (training, export, a lerobot-eval subprocess)
 def test_act_prior_trains_exports_and_runs_under_lerobot_eval(reach_state_dataset, tmp_path):
-    stats = json.loads((Path(reach_state_dataset.root) / "meta" / "stats.json").read_text())
-    stats = {
-        k: {s: np.asarray(v, np.float32) for s, v in stats[k].items()}
-        for k in ("action", "observation.state")
-    }
+    stats = dataset_stats(reach_state_dataset)
     act = make_act_folder(tmp_path / "act", 39, 4, stats, chunk=8)
     policy = CQNASConfig(frame_stack=1, action_sequence=4, hidden_dim=32, feature_dim=16, device="cpu",
                          push_to_hub=False, bc_policy_path=str(act),
@@ -67,7 +63,11 @@ def test_act_prior_trains_exports_and_runs_under_lerobot_eval(reach_state_datase
     metrics = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert any("bc_share_target" in m for m in metrics) and any("bc_share_acting" in m for m in metrics)
 
-    out = tmp_path / "eval"
+    assert lerobot_eval(export, tmp_path / "eval")["overall"]["n_episodes"] == 1
+
+
+def lerobot_eval(export: Path, out: Path) -> dict:
+    """lerobot-eval of the export in a fresh process, one reach-v3 episode; its eval_info.json."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.run(
         [str(Path(sys.executable).parent / "lerobot-eval"), f"--policy.path={export}", "--env.type=cqnas_metaworld",
@@ -76,8 +76,42 @@ def test_act_prior_trains_exports_and_runs_under_lerobot_eval(reach_state_datase
         capture_output=True, text=True, env=env, timeout=300,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
-    info = json.loads((out / "eval_info.json").read_text())
-    assert info["overall"]["n_episodes"] == 1
+    return json.loads((out / "eval_info.json").read_text())
+
+
+def dataset_stats(dataset) -> dict:
+    stats = json.loads((Path(dataset.root) / "meta" / "stats.json").read_text())
+    return {
+        k: {s: np.asarray(v, np.float32) for s, v in stats[k].items()}
+        for k in ("action", "observation.state")
+    }
+
+
+@pytest.mark.timeout(1200)
+def test_diffusion_prior_best_of_n_trains_exports_and_runs_under_lerobot_eval(reach_state_dataset, tmp_path):
+    """A stochastic prior (LeRobot's Diffusion Policy, 2 DDIM steps): 4 chunks per stored frame, each a
+    candidate, and the export runs under lerobot-eval with its Diffusion Policy inside."""
+    bc = make_diffusion_folder(
+        tmp_path / "diffusion", 39, 4, dataset_stats(reach_state_dataset), n_action_steps=4
+    )
+    policy = CQNASConfig(frame_stack=1, action_sequence=4, hidden_dim=32, feature_dim=16, device="cpu",
+                         push_to_hub=False, bc_policy_path=str(bc), bc_samples=4,
+                         bc_input_aliases=["observation.environment_state=observation.state"])  # fmt: skip
+    cfg = CQNASTrainConfig(
+        dataset=reach_state_dataset, policy=policy, output_dir=tmp_path / "run", offline_steps=10,
+        online_steps=70, batch_size=16, eval_episodes=1, video_episodes=0, log_freq=10, seed=1,
+        env=CQNASMetaWorldEnvConfig(task="reach-v3", obs_type="state", episode_length=60),
+    )  # fmt: skip
+    trainer = Trainer(cfg)
+    chunks = trainer.replay.offline.side_columns[BC_PROPOSAL]
+    assert chunks.shape[1:] == (4, 4, 4)  # [rows, samples, K, D]
+    assert not np.allclose(
+        chunks[:, 0], chunks[:, 1]
+    )  # samples of a stochastic policy, not one chunk 4 times
+    export = Path(trainer.run()["policy_dir"])
+    bc_config = json.loads((export / BC_FOLDER / "config.json").read_text())
+    assert bc_config["type"] == "diffusion"
+    assert lerobot_eval(export, tmp_path / "eval")["overall"]["n_episodes"] == 1
 
 
 @pytest.mark.parametrize(
@@ -90,11 +124,7 @@ def test_lerobot_train_offline_with_bc_prior(reach_state_dataset, tmp_path, make
     the prior (its proposals at o_{t+H} made per batch); the checkpoint carries the BC policy."""
     from lerobot.scripts import lerobot_train
 
-    stats = json.loads((Path(reach_state_dataset.root) / "meta" / "stats.json").read_text())
-    stats = {
-        k: {s: np.asarray(v, np.float32) for s, v in stats[k].items()}
-        for k in ("action", "observation.state")
-    }
+    stats = dataset_stats(reach_state_dataset)
     bc = make_bc(tmp_path / "bc", 39, 4, stats)
     out = tmp_path / "lt"
     args = [
