@@ -28,7 +28,7 @@ class Checkpointing:
         folder = self.run_dir / "checkpoints" / tag
         # Nothing trained since this checkpoint was written or restored: it already is the state (a save
         # now would only add the RNG draws of setting up envs, which a resume from it makes again).
-        if getattr(self, "_checkpoint_tag", None) == tag and folder.is_dir():
+        if self._checkpoint_tag == tag and folder.is_dir():
             return folder
         path = ckpt.save_checkpoint(
             self.run_dir, tag, self.policy, self.pre, self.post, self.optimizer, s, self.rng,

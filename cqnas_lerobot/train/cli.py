@@ -54,12 +54,10 @@ def prepare(cfg: CQNASTrainConfig) -> Trainer:
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         set_seed(cfg.seed)
-        trainer = Trainer(cfg)
+        return Trainer(cfg, run_lock=lock)
     except BaseException:
         lock.release()
         raise
-    trainer.run_lock = lock
-    return trainer
 
 
 def train(cfg: CQNASTrainConfig) -> dict:

@@ -138,11 +138,11 @@ def stop_line(prog: str, trainer, exc: BaseException) -> tuple[str, int]:
     signum = _STOP.signum or signal.SIGINT
     name, code = signal.Signals(signum).name, EXIT_CODES.get(signum, 130)
     broke = "" if isinstance(exc, KeyboardInterrupt) else f" (and then: {type(exc).__name__}: {exc})"
-    if trainer is None or getattr(trainer, "log", None) is None:
+    if trainer is None or trainer.log is None:
         return f"{prog}: stopped by {name} before training began{broke}: nothing to resume", code
     run_dir, s = trainer.run_dir, trainer.state
     again = f"{prog} --config_path={run_dir / 'train_config.json'} --resume=true"
-    saved = getattr(trainer, "stop_checkpoint", None)
+    saved = trainer.stop_checkpoint
     at = f"at update {s['update']}, env step {s['env_step']}"
     if saved is not None:
         hard = isinstance(exc, KeyboardInterrupt) and not isinstance(exc, StopRequested)

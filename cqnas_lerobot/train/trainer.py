@@ -34,6 +34,7 @@ from cqnas_lerobot.batch_layout import CARRIED_KEYS
 from cqnas_lerobot.data.loader import OfflineData, load_dataset, policy_stats
 from cqnas_lerobot.envs.lerobot_envs import action_bounds, env_processors, make_online_envs
 from cqnas_lerobot.policy import CQNASPolicy
+from cqnas_lerobot.run_lock import FolderLock, NoLock
 from cqnas_lerobot.train.checkpointing import Checkpointing
 from cqnas_lerobot.train.config import CQNASTrainConfig
 from cqnas_lerobot.train.config_file import write_train_config
@@ -123,8 +124,16 @@ def build_replay(cfg: CQNASTrainConfig, data: OfflineData, policy: CQNASPolicy) 
 class Trainer(Checkpointing):
     """Holds the run's state; `update()` is one gradient step, `run()` the whole offline-to-online run."""
 
-    def __init__(self, cfg: CQNASTrainConfig):
+    def __init__(self, cfg: CQNASTrainConfig, run_lock: FolderLock | NoLock | None = None):
         self.cfg, self.run_dir, pcfg = cfg, Path(cfg.output_dir), cfg.policy
+        self.run_lock = (
+            NoLock() if run_lock is None else run_lock
+        )  # the run folder's (cli.prepare takes it before building this)
+        self.log: RunLog | None = None  # opened by run(), once the restore has succeeded
+        self.action_space = None  # the evaluation env's, set by its check (main process with an env)
+        self._resumed = None  # (checkpoint, skipped, phases reopened) of resume()
+        self._checkpoint_tag: str | None = None  # the checkpoint that holds the current state
+        self.stop_checkpoint: Path | None = None  # saved after a stop or an error (the stop line names it)
         # Built in dependency order. The accelerator first: it says the device and which process is the main
         # one (the only one that opens an env). The env's processors before the dataset: its checks reset the
         # evaluation env through them. The dataset before the policy: its features and stats shape it. The
