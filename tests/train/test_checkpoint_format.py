@@ -9,27 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from small_run import RUN_FLAGS, TINY_POLICY, small_config
 
-from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
-from cqnas_lerobot.policy import CQNASConfig
 from cqnas_lerobot.train import checkpoint as ckpt
 from cqnas_lerobot.train import cli
-from cqnas_lerobot.train.config import CQNASTrainConfig
 
 LEGACY_FILE = "training_state.pt"  # how cqnas-train stored the training state before (a torch.save pickle)
-TINY_POLICY = dict(
-    frame_stack=1, action_sequence=2, hidden_dim=32, feature_dim=16, device="cpu", push_to_hub=False
-)
-RUN_FLAGS = dict(
-    offline_steps=6, online_steps=20, batch_size=8, eval_episodes=1, video_episodes=0, save_freq=5,
-    log_freq=1000, seed=5,
-)  # fmt: skip
-
-
-def small_config(dataset, out, **overrides) -> CQNASTrainConfig:
-    env = CQNASMetaWorldEnvConfig(task="reach-v3", obs_type="state", episode_length=15)
-    kwargs = dict(dataset=dataset, env=env, policy=CQNASConfig(**TINY_POLICY), output_dir=out, **RUN_FLAGS)
-    return CQNASTrainConfig(**{**kwargs, **overrides})
 
 
 def cli_args(dataset, out, *extra: str) -> list[str]:

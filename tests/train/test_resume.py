@@ -6,35 +6,11 @@ import json
 
 import pytest
 import torch
+from small_run import TINY_POLICY, small_config
 
-from cqnas_lerobot.envs.configs import CQNASMetaWorldEnvConfig
 from cqnas_lerobot.policy import CQNASConfig
 from cqnas_lerobot.train.cli import train
-from cqnas_lerobot.train.config import CQNASTrainConfig
 from cqnas_lerobot.train.run_log import read_jsonl
-
-TINY_POLICY = dict(
-    frame_stack=1, action_sequence=2, hidden_dim=32, feature_dim=16, device="cpu", push_to_hub=False
-)
-
-
-def small_config(dataset, out, **overrides) -> CQNASTrainConfig:
-    kwargs = dict(
-        dataset=dataset,
-        env=CQNASMetaWorldEnvConfig(task="reach-v3", obs_type="state", episode_length=15),
-        policy=CQNASConfig(**TINY_POLICY),
-        output_dir=out,
-        offline_steps=6,
-        online_steps=20,
-        batch_size=8,
-        eval_episodes=1,
-        video_episodes=0,
-        save_freq=5,
-        log_freq=1000,  # more than the run's updates: the last update of each phase is still logged
-        seed=5,
-    )
-    kwargs.update(overrides)
-    return CQNASTrainConfig(**kwargs)
 
 
 def test_resume_without_checkpoint_is_refused_before_any_work(reach_state_dataset, tmp_path):
