@@ -1,4 +1,4 @@
-"""What the ACT baseline's dataset plugin (experiments/lerobot_memory_columns) saves: seconds to read one
+"""What the ACT baseline's dataset plugin (experiments/baselines/memory_columns) saves: seconds to read one
 lerobot-train batch (ACT's delta_timestamps: an action chunk per sample) from a LeRobot dataset with
 LeRobot's own reader, against the same reader with the plugin, in the same run. Each row's reads are
 repeated `--repeats` times, interleaved, and the fastest is kept; the last column checks the items are equal.
@@ -21,7 +21,7 @@ import torch
 from lerobot.datasets.dataset_reader import DatasetReader
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-import experiments.lerobot_memory_columns as plugin
+import experiments.baselines.memory_columns as plugin
 from experiments.common import ROOT, launch
 
 

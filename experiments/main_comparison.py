@@ -10,7 +10,7 @@ State runs on every --tasks task, pixel runs (84x84 corner2 + 4-dim hand state) 
 CQN-AS / CQN: cqnas-train, offline then online; final success = the online phase's final evaluation.
 ACT: `lerobot-train --policy.type=act` on the successful demos of the same dataset, as many updates as
 CQN-AS makes (offline + online) at the same samples per update (2 x batch), evaluated with `lerobot-eval`
-on the same env and seeds. State-only ACT: see experiments/lerobot_plugin (LeRobot's ACT needs an image or
+on the same env and seeds. State-only ACT: see experiments/baselines/act_state_env (LeRobot's ACT needs an image or
 observation.environment_state, so the state is given as both).
 """
 
@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     notes = (
         f"Datasets: `{args.noise}` noise. ACT: `lerobot-train --policy.type=act` with {ACT}, trained on the "
         "successful episodes for offline_steps + online_steps updates at batch 2 x batch_size, evaluated by "
-        "`lerobot-eval` (state: `--env.type=cqnas_metaworld_envstate` from experiments/lerobot_plugin, the "
+        "`lerobot-eval` (state: `--env.type=cqnas_metaworld_envstate` from experiments/baselines/act_state_env, the "
         "project's env with the state also given as observation.environment_state, which LeRobot's ACT "
         "needs without images). ACT is offline-only: its offline and final success are the same evaluation."
     )

@@ -6,9 +6,9 @@
 Records written since experiments/common/files.py's write_record hold relative paths already; older ones
 hold the absolute paths of the checkout that ran them (several checkouts, several machines). A checkout's root
 is read from the paths themselves: the absolute prefix before its `outputs/`, `policies/` or `datasets_cfg/`
-folder. Only strings change (`<root>/outputs/x` -> `outputs/x`, `PYTHONPATH=<root>` -> `PYTHONPATH=.`); every
-number stays as it is, and a file is rewritten in the same layout (json indent 2). results/campaign/
-proposals_pilot/ is left out: a running experiment writes into it.
+folder. Modules that moved are named where they are now (MOVED: a record's command runs from a clone). Only
+strings change (`<root>/outputs/x` -> `outputs/x`, `PYTHONPATH=<root>` -> `PYTHONPATH=.`, a moved module's
+path); every number stays as it is, and a file is rewritten in the same layout (json indent 2).
 """
 
 from __future__ import annotations
@@ -22,7 +22,12 @@ from pathlib import Path
 from experiments.common.files import relative_paths
 from experiments.common.spec import ROOT
 
-SKIP = ("campaign/proposals_pilot",)
+MOVED = {  # the ACT baseline's LeRobot plugins, as module paths and as folders
+    "experiments.lerobot_plugin": "experiments.baselines.act_state_env",
+    "experiments/lerobot_plugin": "experiments/baselines/act_state_env",
+    "experiments.lerobot_memory_columns": "experiments.baselines.memory_columns",
+    "experiments/lerobot_memory_columns": "experiments/baselines/memory_columns",
+}
 _ROOT_OF = re.compile(r"(?<![\w./-])(/[^\s\"'=:;,]+?)/(?:outputs|policies|datasets_cfg)(?=/|[\s\"']|$)")
 ABSOLUTE = re.compile(r"(?<![\w./-])/(?:work|home|tmp|root|mnt|scratch|data|Users)/")
 
@@ -33,22 +38,33 @@ def roots_in(text: str) -> set[str]:
 
 
 def record_files(results: Path):
-    for path in sorted(Path(results).rglob("*.json")):
-        if not any(part in path.as_posix() for part in SKIP):
-            yield path
+    return sorted(Path(results).rglob("*.json"))
 
 
 def rewrite(path: Path) -> bool:
     """Rewrite one file in place; True if it changed."""
     text = path.read_text()
     data = json.loads(text)
-    new = relative_paths(data, roots=sorted(roots_in(text)))
+    new = moved_modules(relative_paths(data, roots=sorted(roots_in(text))))
     if new == data:
         return False
     _assert_same_numbers(data, new, path)
     out = json.dumps(new, indent=2, default=str) + ("\n" if text.endswith("\n") else "")
     path.write_text(out)
     return True
+
+
+def moved_modules(value):
+    """`value` with every MOVED path replaced by where it is now (inside longer strings too)."""
+    if isinstance(value, str):
+        for old, new in MOVED.items():
+            value = value.replace(old, new)
+        return value
+    if isinstance(value, dict):
+        return {k: moved_modules(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [moved_modules(v) for v in value]
+    return value
 
 
 def _assert_same_numbers(a, b, where) -> None:
@@ -67,11 +83,12 @@ def _assert_same_numbers(a, b, where) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--results", type=Path, default=ROOT / "results")
-    p.add_argument("--check", action="store_true", help="rewrite nothing: list files with absolute paths")
+    p.add_argument("--check", action="store_true", help="rewrite nothing: list files still to rewrite")
     args = p.parse_args(argv)
     if args.check:
-        left = [f for f in record_files(args.results) if ABSOLUTE.search(f.read_text())]
-        print("\n".join(map(str, left)) or "no absolute paths")
+        stale = lambda text: ABSOLUTE.search(text) or any(old in text for old in MOVED)  # noqa: E731
+        left = [f for f in record_files(args.results) if stale(f.read_text())]
+        print("\n".join(map(str, left)) or "no absolute paths, no moved module")
         return 1 if left else 0
     changed = [f for f in record_files(args.results) if rewrite(f)]
     print(f"{len(changed)} files rewritten")

@@ -25,7 +25,7 @@ HARD_S=${HARD_S:-540}
 SEEDS=${SEEDS:-"0 1 2 3 4"}
 TASKS=${TASKS:-"push-v3 pick-place-v3"}
 NOISES=${NOISES:-"noisy very_noisy"}
-# ACT is not in the default: even with experiments/lerobot_memory_columns its lerobot-train step keeps 0.19 s
+# ACT is not in the default: even with experiments/baselines/memory_columns its lerobot-train step keeps 0.19 s
 # of LeRobot's per-item loading on the CPU, so its 5300 updates (17 min) do not fit in one call whatever the
 # GPU; its cells run on the CPU (experiments/campaign.py --methods act), METHODS="... act" adds them here.
 METHODS=${METHODS:-"cqnas_k4 cqn cqnas_k1 cqnas_k16"}

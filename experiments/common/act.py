@@ -16,10 +16,10 @@ from experiments.common.cli import flags, parse_overrides
 from experiments.common.datasets import Dataset, act_dataset, dataset, dataset_brief
 from experiments.common.spec import EVAL_SEED, OBSERVATIONS, ROOT, Run
 
-ACT_PLUGIN = "experiments.lerobot_plugin"  # --env.type=cqnas_metaworld_envstate for state-only ACT
+ACT_PLUGIN = "experiments.baselines.act_state_env"  # --env.type=cqnas_metaworld_envstate for state-only ACT
 ACT_SAVE_FREQ = 500  # lerobot-train checkpoints: an interrupted ACT run goes on from the last one
 # lerobot-train plugin: the dataset's numeric columns held in memory, the same items ~3x faster per ACT update
-ACT_DATA_PLUGIN = {"dataset.discover_packages_path": "experiments.lerobot_memory_columns"}
+ACT_DATA_PLUGIN = {"dataset.discover_packages_path": "experiments.baselines.memory_columns"}
 
 
 def act_train_args(args, run: Run, data: Dataset, out_dir: Path, act: dict, steps: int, batch: int) -> list:

@@ -16,7 +16,7 @@ from experiments.common.files import relative_paths
 from experiments.common.spec import Method, Run, run_paths
 
 ACT_METHOD = Method("act", "ACT (BC, LeRobot)", kind="act")  # the campaign's ACT cell: same folder, reused
-# A state-only ACT reads the state twice (observation.environment_state too, see experiments/lerobot_plugin).
+# A state-only ACT reads the state twice (observation.environment_state too, see experiments/baselines/act_state_env).
 STATE_ALIASES = "[observation.environment_state=observation.state]"
 
 

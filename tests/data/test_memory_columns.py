@@ -1,4 +1,4 @@
-"""The ACT baseline's lerobot-train plugin (experiments/lerobot_memory_columns) gives LeRobot's items unchanged."""
+"""The ACT baseline's lerobot-train plugin (experiments/baselines/memory_columns) gives LeRobot's items unchanged."""
 
 import importlib
 from pathlib import Path
@@ -38,7 +38,7 @@ def image_dataset(tmp_path_factory) -> Path:
 @pytest.mark.parametrize("episodes", [None, [0, 2]], ids=["all", "episodes_0_2"])
 def test_items_are_lerobots_own_bit_for_bit(image_dataset, episodes, monkeypatch):
     monkeypatch.syspath_prepend(str(ROOT))
-    plugin = importlib.import_module("experiments.lerobot_memory_columns")  # as lerobot-train's loader does
+    plugin = importlib.import_module("experiments.baselines.memory_columns")  # as lerobot-train's loader does
     assert DatasetReader._query_hf_dataset is plugin.query_from_memory  # importing it installs it
     assert plugin.STOCK_QUERY.__module__ == "lerobot.datasets.dataset_reader"
     monkeypatch.setattr(DatasetReader, "_query_hf_dataset", plugin.STOCK_QUERY)

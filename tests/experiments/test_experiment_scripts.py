@@ -78,7 +78,7 @@ def test_main_comparison_and_resume(main_out, cache):
     assert act["updates"] == by_method["cqn"]["updates"] == 10
     assert act["batch_size"] == 32 and "lerobot-eval" in act["command"]
     assert "cqnas_metaworld_envstate" in act["command"]  # state-only ACT through the plugin env
-    assert "--dataset.discover_packages_path=experiments.lerobot_memory_columns" in act["command"]
+    assert "--dataset.discover_packages_path=experiments.baselines.memory_columns" in act["command"]
     assert len(act["final_successes"]) == 1
     assert not (Path(by_method["cqn"]["run_dir"]) / "checkpoints").exists()  # policy/ only
     assert (Path(by_method["cqn"]["policy_dir"]) / "model.safetensors").is_file()
@@ -113,7 +113,7 @@ def test_interrupted_act_run_goes_on_from_its_last_checkpoint(cache, tmp_path, m
     assert (checkpoints / "last").resolve().name == "000015"
     assert (checkpoints / "000005" / "pretrained_model" / "model.safetensors").stat().st_mtime_ns == first
     assert len((run_dir / "train_wall_s.txt").read_text().split()) == 2  # two launches, one run
-    plugin_line = "experiments.lerobot_memory_columns: LeRobot's dataset reader answers numeric queries"
+    plugin_line = "experiments.baselines.memory_columns: LeRobot's dataset reader answers numeric queries"
     assert plugin_line in (run_dir / "train.log").read_text()
     assert plugin_line in (run_dir / "train_resume_10.log").read_text()
     record = json.loads((tmp_path / "runs/state/act" / TASK / "seed0.json").read_text())

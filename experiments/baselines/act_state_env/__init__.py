@@ -6,7 +6,7 @@ on the state dataset plus a copy of the 39-dim state as `observation.environment
 (experiments.common.act_dataset), and evaluated on this env: `--env.type=cqnas_metaworld` (the project's
 env, unchanged) whose env processor copies `observation.state` into `observation.environment_state`.
 
-    PYTHONPATH=. lerobot-eval --env.discover_packages_path=experiments.lerobot_plugin \
+    PYTHONPATH=. lerobot-eval --env.discover_packages_path=experiments.baselines.act_state_env \
         --env.type=cqnas_metaworld_envstate --env.task=push-v3 --env.obs_type=state --policy.path=<act>
 """
 

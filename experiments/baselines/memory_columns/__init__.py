@@ -1,13 +1,13 @@
 """lerobot-train plugin: LeRobot's dataset reader answers its delta-timestamp queries from columns in memory.
 
-    PYTHONPATH=. lerobot-train --dataset.discover_packages_path=experiments.lerobot_memory_columns ...
+    PYTHONPATH=. lerobot-train --dataset.discover_packages_path=experiments.baselines.memory_columns ...
 
 Why: LeRobot 0.6.1 reads each sample's action chunk through datasets' Arrow formatting, which builds one
 `torch.tensor` per number and deep-copies the features on every query (huggingface/lerobot#2895). Measured
 on the campaign's 1.6k-frame state dataset, one CPU thread, ACT at batch 256 and chunk 16: 2.3 s of data
 against 1.1 s of update per step. Here each numeric column is stacked into one tensor the first time it is
 queried and indexed after that, so the items are the same, bit for bit
-(tests/experiments/test_lerobot_memory_columns.py). Image and video columns are left to LeRobot: decoding a
+(tests/data/test_memory_columns.py). Image and video columns are left to LeRobot: decoding a
 whole image column into memory is not what a big dataset wants.
 """
 
