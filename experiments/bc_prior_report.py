@@ -13,14 +13,13 @@ checkpoint, the speed benchmark) is in results/campaign/bc_prior_notes.md, writt
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
 import numpy as np
 
 from experiments import campaign
-from experiments.common import ROOT, write_text
+from experiments.common.report import write_up_main
 from experiments.common.stats import improvement_interval, iqm_difference_interval, iqm_interval
 
 METHODS = {  # method -> short name in the tables
@@ -376,14 +375,7 @@ def report(results: Path) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> list[str]:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--results", type=Path, default=ROOT / "results", help="the folder holding campaign/")
-    p.add_argument("--out", type=Path, default=ROOT / "results/campaign/bc_prior.md")
-    args = p.parse_args(argv)
-    lines = report(args.results)
-    write_text(args.out, "\n".join(lines) + "\n")
-    print("\n".join(lines))
-    return lines
+    return write_up_main(report, "results/campaign/bc_prior.md", __doc__, argv)
 
 
 if __name__ == "__main__":

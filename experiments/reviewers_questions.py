@@ -15,15 +15,14 @@ experiments/campaign.py (`--noises clean`; every execution mode by default) and 
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
 import numpy as np
 
 from experiments import campaign
-from experiments.common import ROOT, write_text
 from experiments.common.modes import ACT_MODES, CQNAS_MODES, default_mode, modes_of
+from experiments.common.report import write_up_main
 from experiments.common.stats import (
     improvement_interval,
     iqm_difference_interval,
@@ -140,14 +139,7 @@ def report(root: Path) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> list[str]:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--results", type=Path, default=ROOT / "results", help="the folder holding campaign*/")
-    p.add_argument("--out", type=Path, default=ROOT / "results/campaign/reviewers.md")
-    args = p.parse_args(argv)
-    lines = report(args.results)
-    write_text(args.out, "\n".join(lines) + "\n")
-    print("\n".join(lines))
-    return lines
+    return write_up_main(report, "results/campaign/reviewers.md", __doc__, argv)
 
 
 if __name__ == "__main__":

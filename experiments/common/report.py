@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from experiments.common.cli import script_command
 from experiments.common.files import write_record, write_text
-from experiments.common.spec import EVAL_SEED
+from experiments.common.spec import EVAL_SEED, ROOT
 
 
 def fmt(x, digits=2) -> str:
@@ -123,3 +125,18 @@ def figure(path: Path, ncols: int = 1, size=(5.0, 3.6)):
     fig.savefig(tmp, dpi=120)
     plt.close(fig)
     os.replace(tmp, path)
+
+
+def write_up_main(
+    report: Callable[[Path], list[str]], out: str, doc: str, argv: list[str] | None = None
+) -> list[str]:
+    """The command line of a write-up generated from committed records: `--results` (the folder holding the
+    records), `--out` (the markdown it writes, `out` relative to the repository by default); printed too."""
+    p = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--results", type=Path, default=ROOT / "results", help="the folder holding campaign*/")
+    p.add_argument("--out", type=Path, default=ROOT / out)
+    args = p.parse_args(argv)
+    lines = report(args.results)
+    write_text(args.out, "\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return lines
