@@ -44,8 +44,8 @@ DEMO = "demo"
 TERMINAL = "terminal"
 PAD_SUFFIX = "_is_pad"
 BC_PROPOSAL = "bc_proposal"
-# Layout keys that LeRobot's converters drop (they keep observation.*, action, next.reward / done and *_is_pad):
-# cqnas-train's update carries them around its preprocessor.
+# Layout keys that LeRobot's batch converter drops (it keeps observation.*, action, next.reward / done, *_is_pad
+# and the dataset's index keys): processor_cqnas.layout_batch_to_transition carries them through.
 CARRIED_KEYS = (DEMO, TERMINAL, BC_PROPOSAL)
 
 

@@ -30,6 +30,7 @@ BC_FOLDER = "bc_policy"  # the BC policy's folder inside an exported CQN-AS poli
 RAW_PREFIX = "observation.bc_raw."
 # Policies whose model reads observations as [B, n_obs_steps, ...] (ACT reads [B, ...]); n_obs_steps is 1 here
 WITH_OBS_STEPS_AXIS = {"diffusion"}
+SHARE_KEYS = {"greedy": "bc_share", "explore": "bc_share_acting"}  # decisions -> their logged share
 
 
 def raw_key(key: str) -> str:
@@ -274,6 +275,24 @@ class BCProposer(torch.nn.Module):
         chosen, total = self.choices[kind]
         self.choices[kind] = [0, 0]
         return chosen / total if total else None
+
+    def choice_metrics(self, kind: str) -> dict[str, float | None]:
+        """The logged share of `kind`'s decisions that took a BC candidate since the last call: an
+        evaluation row's bc_share ("greedy"), a metrics row's bc_share_acting ("explore")."""
+        return {SHARE_KEYS[kind]: self.pop_share(kind)}
+
+
+class NullProposer:
+    """The proposer of plain CQN-AS (no BC prior): no side columns for the replay, no choices to report, so
+    the trainer treats a run with a prior and one without the same way."""
+
+    critic_may_override = True  # nothing to warm up with
+
+    def side_columns(self, frames: dict) -> dict[str, np.ndarray]:
+        return {}
+
+    def choice_metrics(self, kind: str) -> dict[str, float | None]:
+        return {}
 
 
 def frames_as_raw(frames: dict, keys: list[str], device) -> dict[str, Tensor]:

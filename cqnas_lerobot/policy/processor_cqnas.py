@@ -9,13 +9,16 @@ from lerobot.configs.types import PipelineFeatureType, PolicyFeature
 from lerobot.processor import (
     AddBatchDimensionProcessorStep,
     DeviceProcessorStep,
+    EnvTransition,
     NormalizerProcessorStep,
     ObservationProcessorStep,
     PolicyAction,
     PolicyProcessorPipeline,
     ProcessorStepRegistry,
     RenameObservationsProcessorStep,
+    TransitionKey,
     UnnormalizerProcessorStep,
+    batch_to_transition,
 )
 from lerobot.processor.factory import make_policy_processor_pipelines
 
@@ -66,6 +69,25 @@ class ImageResizeProcessorStep(ObservationProcessorStep):
             if batch_layout.is_image_key(key) and len(ft.shape) == 3:
                 obs[key] = PolicyFeature(type=ft.type, shape=(ft.shape[0], self.size, self.size))
         return features
+
+
+def layout_batch_to_transition(batch: dict[str, Any]) -> EnvTransition:
+    """LeRobot's batch_to_transition, keeping the batch layout's own per-sample keys (demo, terminal,
+    bc_proposal), which it would drop, as complementary data: the device step moves them with the rest and
+    transition_to_batch puts them back, so the loss reads every key the sampler gave."""
+    transition = batch_to_transition(batch)
+    carried = {k: batch[k] for k in batch_layout.CARRIED_KEYS if k in batch}
+    if carried:
+        extra = transition.get(TransitionKey.COMPLEMENTARY_DATA) or {}
+        transition[TransitionKey.COMPLEMENTARY_DATA] = {**extra, **carried}
+    return transition
+
+
+def carry_layout_keys(preprocessor: PolicyProcessorPipeline) -> PolicyProcessorPipeline:
+    """The training preprocessor: `preprocessor` whose batch converter keeps the layout's keys (a converter is
+    not saved with the pipeline, so it is set on every load: a --policy.path run's preprocessor too)."""
+    preprocessor.to_transition = layout_batch_to_transition
+    return preprocessor
 
 
 def widen_action_stats(stats: dict | None, margin: float) -> dict | None:

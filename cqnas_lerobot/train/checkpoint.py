@@ -47,14 +47,13 @@ def _is_plain(value) -> bool:
     return value is None or type(value) in (str, int, float, bool)
 
 
-def write_training_state(folder: Path, optimizer, state: dict, np_rng_state: dict, optim_state=None) -> None:
-    """Optimizer and the global RNGs (python, numpy, torch) as LeRobot stores them, and the counters,
-    evaluation history and the trainer's Generator as JSON. `optim_state`: a state dict to write instead of
-    `optimizer`'s."""
+def write_training_state(folder: Path, optimizer, run_state: dict) -> None:
+    """Optimizer and the global RNGs (python, numpy, torch) as LeRobot stores them, and the run's state
+    (RunState.state_dict(): counters, evaluation history, the trainer's Generator) as JSON."""
     folder.mkdir(parents=True, exist_ok=True)
-    save_optimizer_state(optimizer, folder, optim_state_dict=optim_state)
+    save_optimizer_state(optimizer, folder)
     save_rng_state(folder)
-    run_state = {"state": state, "np_rng": np_rng_state, "python_gauss_next": random.getstate()[2]}
+    run_state = {**run_state, "python_gauss_next": random.getstate()[2]}
     if not _is_plain(run_state):
         raise TypeError(f"the run state holds values JSON would not give back unchanged: {run_state}")
     (folder / RUN_STATE_FILE).write_text(json.dumps(run_state))
@@ -67,8 +66,7 @@ def save_checkpoint(
     preprocessor,
     postprocessor,
     optimizer,
-    state: dict,
-    np_rng: np.random.Generator,
+    run_state: dict,
     buffer_arrays: dict,
     keep: int = 0,
 ) -> Path:
@@ -81,7 +79,7 @@ def save_checkpoint(
         policy.save_pretrained(pretrained)
         preprocessor.save_pretrained(pretrained)
         postprocessor.save_pretrained(pretrained)
-        write_training_state(tmp / TRAINING_STATE_DIR, optimizer, state, np_rng.bit_generator.state)
+        write_training_state(tmp / TRAINING_STATE_DIR, optimizer, run_state)
         np.savez(tmp / BUFFER_FILE, **buffer_arrays)
         manifest.write_manifest(tmp)  # last: the folder is a checkpoint only once every file is in it
     except Exception as err:
@@ -188,16 +186,16 @@ def load_counters(checkpoint: Path) -> dict:
     return read_run_state(checkpoint)["state"]
 
 
-def load_training_state(checkpoint: Path, optimizer) -> tuple[dict, dict, dict[str, np.ndarray]]:
+def load_training_state(checkpoint: Path, optimizer) -> tuple[dict, dict[str, np.ndarray]]:
     """Put the checkpoint's optimizer state into `optimizer` and its RNG states into the process's global
-    RNGs; return (counters, the trainer's Generator state, the online buffer's arrays)."""
+    RNGs; return (the run's state, for RunState.load_state_dict; the online buffer's arrays)."""
     folder = checkpoint / TRAINING_STATE_DIR
     run_state = read_run_state(checkpoint)
     load_optimizer_state(optimizer, folder)
     load_rng_state(folder)
-    if (gauss := run_state.get("python_gauss_next")) is not None:  # LeRobot's RNG file leaves it out
+    if (gauss := run_state.pop("python_gauss_next", None)) is not None:  # LeRobot's RNG file leaves it out
         version, internal, _ = random.getstate()
         random.setstate((version, internal, gauss))
     with np.load(checkpoint / BUFFER_FILE, allow_pickle=False) as arrays:
         buffer = {k: arrays[k] for k in arrays.files}
-    return run_state["state"], run_state["np_rng"], buffer
+    return run_state, buffer

@@ -9,10 +9,19 @@ batch_layout windows (cqnas_lerobot.data.sampler.EpisodeBuffer).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
 import numpy as np
 import torch
 
+from cqnas_lerobot.batch_layout import OBS_STATE
 from cqnas_lerobot.data.sampler import EpisodeBuffer
+
+if TYPE_CHECKING:
+    from cqnas_lerobot.train.rollout import EpisodeRecord
+
+ONLINE_EPISODE_INDEX = 100_000_000  # online episodes are numbered from here (the dataset's from 0)
 
 
 class ReplayMixer:
@@ -40,6 +49,43 @@ class ReplayMixer:
         everything = self._sample_pooled(batch_size, rng, demo_only=False)
         demos = self._sample_pooled(batch_size, rng, demo_only=True)
         return {k: torch.cat([everything[k], demos[k]]) for k in everything}
+
+    def load_online(self, arrays: dict[str, np.ndarray]) -> None:
+        """The online replay of a checkpoint (buffer_arrays) in place of the current one."""
+        self.online = buffer_from_arrays(self.offline, arrays)
+        self.buffers = (self.offline, self.online)
+
+
+def append_online_episode(
+    online: EpisodeBuffer,
+    record: EpisodeRecord,
+    success: bool,
+    episode_number: int,
+    side_columns: Callable[[dict], dict[str, np.ndarray]] | None = None,
+) -> None:
+    """A finished online episode (the `episode_number`-th) joins the online replay; on success it is relabelled
+    as a demo. `side_columns`: stored rows {key: [N, ...]} -> per-row side columns (a proposer's cached
+    proposals), computed once per stored row (the frames, then the final observation)."""
+    frames = {k: np.stack(v) for k, v in record.frames.items()}
+    images = {k: v for k, v in frames.items() if k != OBS_STATE}
+    side = None
+    if side_columns is not None:
+        rows = frames if record.final_frame is None else {
+            k: np.concatenate([v, np.asarray(record.final_frame[k])[None]]) for k, v in frames.items()
+        }  # fmt: skip
+        side = side_columns(rows)
+    online.append_episode(
+        actions=np.stack(record.actions),
+        rewards=np.asarray(record.rewards, np.float32),
+        states=frames.get(OBS_STATE),
+        images=images,
+        demo=success,
+        # no bootstrap past a termination, a failure's included (a success always ends the episode's task)
+        dones=np.eye(len(record), dtype=bool)[-1] & (record.terminated or success),
+        episode_index=ONLINE_EPISODE_INDEX + episode_number,
+        final_frame=record.final_frame,  # truncated episodes: bootstrap through the time limit
+        side=side,
+    )
 
 
 def empty_like(buffer: EpisodeBuffer, capacity: int = 4096) -> EpisodeBuffer:

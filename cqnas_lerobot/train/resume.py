@@ -24,6 +24,7 @@ from cqnas_lerobot.cli_errors import UserError
 from cqnas_lerobot.train import checkpoint as ckpt
 from cqnas_lerobot.train.config_file import TRAIN_CONFIG_NAME
 from cqnas_lerobot.train.export import repair_export
+from cqnas_lerobot.train.run_state import RunState
 
 DAMAGED_DIR = "damaged_checkpoints"
 # What cqnas-train writes in a run folder (train_config.json is config.TRAIN_CONFIG_NAME): a fresh start
@@ -36,10 +37,6 @@ RUN_OUTPUTS = (
 
 def skipped_text(skipped: list[tuple[str, str]]) -> str:
     return "; ".join(f"{name}: {reason}" for name, reason in skipped)
-
-
-def final_eval(state: dict, phase: str) -> dict | None:
-    return next((e for e in state["evals"] if e["phase"] == phase and e.get("final")), None)
 
 
 # The policy options that shape the weights or what they mean: a resume must keep the checkpoint's values
@@ -99,27 +96,32 @@ def data_changes(run_dir: Path, dataset_cfg) -> list[tuple[str, object, object]]
     ]
 
 
+def refuse_changes(changes: list[tuple[str, object, object]], section: str, where: str, fix: str) -> None:
+    """One line for the `--<section>.<field>` flags a resume asked for that differ from the run's values
+    (`where` names the run's values as {has})."""
+    if changes:
+        asked = ", ".join(_flag(section, k, new) for k, _, new in changes)
+        has = ", ".join(_flag(section, k, old) for k, old, _ in changes)
+        raise UserError(f"--resume=true with {asked}, but {where.replace('{has}', has)}: {fix}")
+
+
 def check_same_run(cfg, last: Path) -> None:
     """A resume continues the run it finds: the same network (the checkpoint's config.json, compared before
     any weight is read) and the same data (the run's train_config.json)."""
     out = Path(cfg.output_dir)
-    if changes := architecture_changes(last, cfg.policy):
-        asked = ", ".join(_flag("policy", k, new) for k, _, new in changes)
-        has = ", ".join(_flag("policy", k, old) for k, old, _ in changes)
-        raise UserError(
-            f"--resume=true with {asked}, but checkpoint {last.name} holds a network built with {has} "
-            f"({last / ckpt.PRETRAINED_DIR / 'config.json'}): resume with the run's values (drop those flags), "
-            f"or start a new run in another --output_dir (from this one's export: --policy.path={out / 'policy'})"
-        )
-    if changes := data_changes(out, cfg.dataset):
-        asked = ", ".join(_flag("dataset", k, new) for k, _, new in changes)
-        has = ", ".join(_flag("dataset", k, old) for k, old, _ in changes)
-        raise UserError(
-            f"--resume=true with {asked}, but the run was trained with {has} ({out / TRAIN_CONFIG_NAME}): a "
-            f"resume goes on with the same demonstrations; resume with the run's values (drop those flags), or "
-            f"train on the new selection in another --output_dir (from this run's export: --policy.path="
-            f"{out / 'policy'})"
-        )
+    refuse_changes(
+        architecture_changes(last, cfg.policy), "policy",
+        f"checkpoint {last.name} holds a network built with {{has}} ({last / ckpt.PRETRAINED_DIR / 'config.json'})",
+        f"resume with the run's values (drop those flags), or start a new run in another --output_dir (from this "
+        f"one's export: --policy.path={out / 'policy'})",
+    )  # fmt: skip
+    refuse_changes(
+        data_changes(out, cfg.dataset), "dataset",
+        f"the run was trained with {{has}} ({out / TRAIN_CONFIG_NAME})",
+        f"a resume goes on with the same demonstrations; resume with the run's values (drop those flags), or "
+        f"train on the new selection in another --output_dir (from this run's export: --policy.path="
+        f"{out / 'policy'})",
+    )  # fmt: skip
 
 
 def repair_run_folder(out: Path, prog: str = "cqnas-train") -> None:
@@ -151,36 +153,37 @@ def check_resume(cfg) -> None:
     check_same_run(cfg, last)
     if ckpt.is_legacy(last):
         raise UserError(ckpt.legacy_refusal(last))
-    s = ckpt.load_counters(last)
-    offline = final_eval(s, "offline")
-    offline_updates = offline["update"] if offline else s["update"]
+    s = RunState()
+    s.load_state_dict(ckpt.read_run_state(last))
+    offline = s.final_eval("offline")
+    offline_updates = offline["update"] if offline else s.update
     if cfg.offline_steps < offline_updates:
         raise UserError(
             f"--offline_steps={cfg.offline_steps} is below the {offline_updates} offline updates in "
             f"{last.name}: pass --offline_steps={offline_updates} (or more, before the online phase began)"
         )
-    if offline and cfg.offline_steps > offline_updates and s["env_step"] > 0:
+    if offline and cfg.offline_steps > offline_updates and s.env_step > 0:
         raise UserError(
             f"--offline_steps={cfg.offline_steps}: the offline phase of this run ended at {offline_updates} "
-            f"updates and the online phase has begun ({s['env_step']} env steps), so it cannot be extended: "
+            f"updates and the online phase has begun ({s.env_step} env steps), so it cannot be extended: "
             f"pass --offline_steps={offline_updates} (or start a new run from the export with --policy.path)"
         )
-    if s["env_step"] > cfg.online_steps + cfg.n_envs - 1:  # n envs step together: up to n - 1 past
+    if s.env_step > cfg.online_steps + cfg.n_envs - 1:  # n envs step together: up to n - 1 past
         raise UserError(
-            f"--online_steps={cfg.online_steps} is below the {s['env_step']} online env steps in {last.name}: "
-            f"pass --online_steps={s['env_step']} or more"
+            f"--online_steps={cfg.online_steps} is below the {s.env_step} online env steps in {last.name}: "
+            f"pass --online_steps={s.env_step} or more"
         )
 
 
-def reopen_phases(state: dict, cfg) -> list[str]:
+def reopen_phases(state: RunState, cfg) -> list[str]:
     """After a restore: a finished phase whose budget grew runs on; its final evaluation becomes an ordinary
     one (the phase ends with a new final evaluation). Returns the reopened phases."""
     reopened = []
-    offline, online = final_eval(state, "offline"), final_eval(state, "online")
-    if offline and state["env_step"] == 0 and state["update"] < cfg.offline_steps:
+    offline, online = state.final_eval("offline"), state.final_eval("online")
+    if offline and state.env_step == 0 and state.update < cfg.offline_steps:
         offline["final"] = False
         reopened.append("offline")
-    if online and state["env_step"] < cfg.online_steps:
+    if online and state.env_step < cfg.online_steps:
         online["final"] = False
         reopened.append("online")
     return reopened

@@ -1,5 +1,6 @@
 """The acting path: env observation -> LeRobot batch -> env preprocessor -> preprocessor -> policy ->
-postprocessor -> env postprocessor -> env.
+postprocessor -> env postprocessor -> env; and the online phase's `Collector`, which steps the training envs
+along it and hands back the episodes that finished.
 
 The same steps lerobot-eval's rollout takes (lerobot.envs.utils.preprocess_observation, the task string, the
 env's processors from make_env_pre_post_processors), so a policy that acts well here acts the same under
@@ -152,3 +153,44 @@ def rollout_step(
             finished.append((i, record, bool(successes[i])))
             records[i] = EpisodeRecord()
     return next_obs, finished, terminated | truncated
+
+
+class Collector:
+    """The env-facing half of the online phase: one `step()` acts in every training env (uniform random
+    actions within `action_bounds` during the warm-up, else the actor with exploration noise) and returns the
+    episodes that finished, as (record, success). Storing them is the caller's.
+
+    rng: the run's Generator (RunState.rng), which draws the warm-up's actions."""
+
+    def __init__(
+        self, envs, actor: Actor, action_bounds: tuple[np.ndarray, np.ndarray], rng: np.random.Generator
+    ):
+        self.envs, self.actor, self.action_bounds, self.rng = envs, actor, action_bounds, rng
+        self.obs: dict | None = None
+        self.records: list[EpisodeRecord] = []
+
+    def reset(self, seed: int) -> None:
+        """Every env's new episode (an unfinished one is dropped), the actor's history cleared."""
+        self.obs, _ = self.envs.reset(seed=seed)
+        self.actor.reset()
+        self.records = [EpisodeRecord() for _ in range(self.envs.num_envs)]
+
+    def step(self, random_actions: bool) -> list[tuple[EpisodeRecord, bool]]:
+        batch = self.actor.observe(self.obs, self.envs.tasks)
+        if random_actions:
+            low, high = self.action_bounds
+            actions = self.rng.uniform(low, high, (len(self.records), len(low))).astype(np.float32)
+        else:
+            actions = self.actor.act(batch, explore=True)
+        actions = np.clip(actions, *self.action_bounds)  # store what the env executes
+        # the batch the policy acted on gives the replay frames (one observe per step, not two)
+        self.obs, finished, done = rollout_step(
+            self.envs, self.obs, actions, self.records, self.to_frames, self.actor.frames(batch)
+        )
+        if done.any():
+            self.actor.reset(done)
+        return [(record, success) for _, record, success in finished]
+
+    def to_frames(self, obs: dict) -> dict[str, np.ndarray]:
+        """Replay frames of env observations: what the policy sees, at the dataset's size."""
+        return self.actor.frames(self.actor.observe(obs, self.envs.tasks))

@@ -143,7 +143,7 @@ def stop_line(prog: str, trainer, exc: BaseException) -> tuple[str, int]:
     run_dir, s = trainer.run_dir, trainer.state
     again = f"{prog} --config_path={run_dir / 'train_config.json'} --resume=true"
     saved = trainer.stop_checkpoint
-    at = f"at update {s['update']}, env step {s['env_step']}"
+    at = f"at update {s.update}, env step {s.env_step}"
     if saved is not None:
         hard = isinstance(exc, KeyboardInterrupt) and not isinstance(exc, StopRequested)
         how = " at once (mid-step)" if hard else ""

@@ -22,18 +22,25 @@ from cqnas_lerobot.train.trainer import Trainer
 REPO = Path(__file__).resolve().parents[2]
 
 
+def hybrid_config(dataset, bc: Path, out: Path, **policy) -> CQNASTrainConfig:
+    """A small hybrid run on reach-v3 state: 10 offline updates, 70 online env steps, one evaluation episode;
+    the BC policy at `bc` reads the state as its observation.environment_state too."""
+    policy = CQNASConfig(frame_stack=1, action_sequence=4, hidden_dim=32, feature_dim=16, device="cpu",
+                         push_to_hub=False, bc_policy_path=str(bc),
+                         bc_input_aliases=["observation.environment_state=observation.state"], **policy)  # fmt: skip
+    return CQNASTrainConfig(
+        dataset=dataset, policy=policy, output_dir=out, offline_steps=10, online_steps=70, batch_size=16,
+        eval_episodes=1, video_episodes=0, log_freq=10, seed=1,
+        env=CQNASMetaWorldEnvConfig(task="reach-v3", obs_type="state", episode_length=60),
+    )  # fmt: skip
+
+
 @pytest.mark.timeout(1200)  # the suite's slowest test (training, export, a lerobot-eval subprocess)
 def test_act_prior_trains_exports_and_runs_under_lerobot_eval(reach_state_dataset, tmp_path):
     stats = dataset_stats(reach_state_dataset)
     act = make_act_folder(tmp_path / "act", 39, 4, stats, chunk=8)
-    policy = CQNASConfig(frame_stack=1, action_sequence=4, hidden_dim=32, feature_dim=16, device="cpu",
-                         push_to_hub=False, bc_policy_path=str(act),
-                         bc_input_aliases=["observation.environment_state=observation.state"])  # fmt: skip
-    cfg = CQNASTrainConfig(
-        dataset=reach_state_dataset, policy=policy, output_dir=tmp_path / "run", offline_steps=10,
-        online_steps=70, batch_size=16, eval_episodes=1, video_episodes=0, log_freq=10, seed=1,
-        env=CQNASMetaWorldEnvConfig(task="reach-v3", obs_type="state", episode_length=60),
-    )  # fmt: skip
+    cfg = hybrid_config(reach_state_dataset, act, tmp_path / "run")
+    policy = cfg.policy
     trainer = Trainer(cfg)
     offline = trainer.replay.offline
     # every demo row has the ACT's first K actions, computed once at load (the target looks them up)
@@ -94,15 +101,7 @@ def test_diffusion_prior_best_of_n_trains_exports_and_runs_under_lerobot_eval(re
     bc = make_diffusion_folder(
         tmp_path / "diffusion", 39, 4, dataset_stats(reach_state_dataset), n_action_steps=4
     )
-    policy = CQNASConfig(frame_stack=1, action_sequence=4, hidden_dim=32, feature_dim=16, device="cpu",
-                         push_to_hub=False, bc_policy_path=str(bc), bc_samples=4,
-                         bc_input_aliases=["observation.environment_state=observation.state"])  # fmt: skip
-    cfg = CQNASTrainConfig(
-        dataset=reach_state_dataset, policy=policy, output_dir=tmp_path / "run", offline_steps=10,
-        online_steps=70, batch_size=16, eval_episodes=1, video_episodes=0, log_freq=10, seed=1,
-        env=CQNASMetaWorldEnvConfig(task="reach-v3", obs_type="state", episode_length=60),
-    )  # fmt: skip
-    trainer = Trainer(cfg)
+    trainer = Trainer(hybrid_config(reach_state_dataset, bc, tmp_path / "run", bc_samples=4))
     chunks = trainer.replay.offline.side_columns[BC_PROPOSAL]
     assert chunks.shape[1:] == (4, 4, 4)  # [rows, samples, K, D]
     assert not np.allclose(

@@ -75,13 +75,13 @@ def to_legacy_format(folder: Path, trainer) -> None:
 
     trainer.restore(folder)
     legacy = {
-        "state": trainer.state,
+        "state": trainer.state.state_dict()["state"],
         "optimizer": trainer.optimizer.state_dict(),
         "rng": {
             "torch": torch.get_rng_state(),
             "numpy_global": np.random.get_state(),
             "python": random.getstate(),
-            "np_rng": trainer.rng.bit_generator.state,
+            "np_rng": trainer.state.rng.bit_generator.state,
         },
     }
     torch.save(legacy, folder / ckpt.LEGACY_STATE_FILE)

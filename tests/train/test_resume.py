@@ -66,7 +66,7 @@ def test_resume_keeps_the_hard_target_copy_schedule(reach_state_dataset, tmp_pat
         small_config(reach_state_dataset, out, policy=CQNASConfig(**policy), resume=True, **cfg)
     )
     trainer.restore(ckpt.latest_checkpoint(out))
-    assert trainer.state["update"] == 7
+    assert trainer.state.update == 7
 
     def target_is_online() -> bool:
         pairs = zip(trainer.policy.critic.parameters(), trainer.policy.critic_target.parameters())

@@ -51,7 +51,7 @@ def test_a_stop_between_the_updates_of_an_env_step_resumes_to_80_updates(
     sent = []
 
     def update(self):
-        if self.state["update"] == OFFLINE + 8 and not sent:  # env step 10 of 50: its updates 39 and 40
+        if self.state.update == OFFLINE + 8 and not sent:  # env step 10 of 50: its updates 39 and 40
             sent.append(True)
             os.kill(os.getpid(), signal.SIGTERM)
         return original(self)

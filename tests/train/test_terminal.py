@@ -9,7 +9,7 @@ from test_train_e2e import tiny_config
 
 from cqnas_lerobot.batch_layout import DEMO, OBS_STATE, TERMINAL
 from cqnas_lerobot.envs.lerobot_envs import OnlineEnvs
-from cqnas_lerobot.train.online_phase import store_episode
+from cqnas_lerobot.train.replay import ONLINE_EPISODE_INDEX
 from cqnas_lerobot.train.rollout import EpisodeRecord, rollout_step
 
 
@@ -46,7 +46,7 @@ def test_failure_termination_reaches_the_loss(reach_state_dataset, tmp_path):
         failure = EpisodeRecord(terminated=True)
         for _ in range(2):
             failure.add({OBS_STATE: rng.normal(size=39).astype(np.float32)}, rng.uniform(-1, 1, 4), 0.0)
-        store_episode(online, trainer.state, trainer.policy.bc, failure, success=False)
+        trainer.store_episode(failure, success=False)
     assert online.gather(online.frames[:1])[TERMINAL].item()
 
     seen = {}
@@ -64,7 +64,7 @@ def test_failure_termination_reaches_the_loss(reach_state_dataset, tmp_path):
     for _ in range(20):  # until a batch holds rows of the failed episode
         trainer.update()
         raw = seen["raw"]
-        failed = raw["episode_index"] >= 100_000_000
+        failed = raw["episode_index"] >= ONLINE_EPISODE_INDEX
         if failed.any():
             break
     assert failed.any()

@@ -89,7 +89,6 @@ def test_offline_online_export_end_to_end(reach_state_dataset, tmp_path):
 
 def test_success_relabels_online_episode_as_demo(reach_state_dataset, tmp_path):
     from cqnas_lerobot.train.cli import Trainer
-    from cqnas_lerobot.train.online_phase import store_episode
     from cqnas_lerobot.train.rollout import EpisodeRecord
 
     trainer = Trainer(tiny_config(reach_state_dataset, tmp_path / "r"))
@@ -101,11 +100,11 @@ def test_success_relabels_online_episode_as_demo(reach_state_dataset, tmp_path):
                 np.zeros(4, np.float32),
                 float(success and t == 4),
             )
-        store_episode(trainer.replay.online, trainer.state, trainer.policy.bc, record, success)
+        trainer.store_episode(record, success)
     online = trainer.replay.online
     assert online.num_episodes == 2 and online.num_demo_episodes == 1
     assert set(online.demo_frames.tolist()) == set(range(5, 10))
-    assert trainer.state["online_successes"] == 1
+    assert trainer.state.online_successes == 1
 
 
 def run_cli(args, **popen):
@@ -191,7 +190,7 @@ def test_state_dicts_equal_after_restore(reach_state_dataset, tmp_path):
     first = Trainer(cfg)
     for _ in range(5):
         first.update()
-    first.state["env_step"] = 17
+    first.state.env_step = 17
     checkpoint = first.save()
     second = Trainer(tiny_config(reach_state_dataset, tmp_path / "r", resume=True))
     second.log = RunLog(tmp_path / "r", {}, False, False, "")
@@ -203,8 +202,8 @@ def test_state_dicts_equal_after_restore(reach_state_dataset, tmp_path):
     opt_a, opt_b = first.optimizer.state_dict(), second.optimizer.state_dict()
     for index, state in opt_a["state"].items():
         torch.testing.assert_close(state["exp_avg"], opt_b["state"][index]["exp_avg"], rtol=0, atol=0)
-    assert second.state == first.state
-    assert first.rng.random() == second.rng.random()
+    assert second.state == first.state  # counters and evaluations
+    assert first.state.rng.random() == second.state.rng.random()
 
 
 def test_two_process_offline_phase_then_online_on_main(reach_state_dataset, tmp_path):
