@@ -433,6 +433,8 @@ class Trainer:
             end, step, position = cfg.offline_steps, self.update, lambda: s.update
         else:
             end, step, position = cfg.online_steps, self.online_step, lambda: s.env_step
+        if self.is_main:
+            self.evaluate_if_skipped(phase, position(), end)
         bar = tqdm(total=end, initial=position(), desc=phase, dynamic_ncols=True, disable=not self.is_main)
         t0, start, last_success = time.perf_counter(), position(), None
         while (reached := position()) < end:
@@ -458,6 +460,18 @@ class Trainer:
                 log.info(
                     "%s phase: success %.2f over %d episodes", phase, row["success_rate"], row["episodes"]
                 )
+
+    def evaluate_if_skipped(self, phase: str, position: int, end: int) -> None:
+        """A run stopped at once between a step and that step's evaluation (a second Ctrl-C, an error) saved
+        the step without it: the resumed run makes it first, so the curve has every point asked for."""
+        every, unit = self.cfg.eval_freq, "update" if phase == "offline" else "env_step"
+        due = position - position % every if every else 0  # the latest evaluation point reached
+        if (
+            0 < due
+            and position < end
+            and not any(e["phase"] == phase and e[unit] >= due for e in self.state.evals)
+        ):
+            self.evaluate(phase)
 
     def log_metrics(self, phase: str, rate: float, info: dict) -> dict:
         """One metrics row: the update's metrics and where the run is (offline: updates/s and the samples
