@@ -13,11 +13,11 @@ checkpoint, the speed benchmark) is in results/campaign/bc_prior_notes.md, writt
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
+from cqnas_lerobot.analysis.campaign_records import read_records
 from experiments import campaign
 from experiments.common.report import write_up_main
 from experiments.common.stats import improvement_interval, iqm_difference_interval, iqm_interval
@@ -40,10 +40,7 @@ def load(results: Path) -> dict[tuple[str, str], list[dict]]:
     """{(noise, task): every record of the cell} (the hybrids' and the references')."""
     out = {}
     for noise, task in CELLS:
-        records = [
-            json.loads(p.read_text())
-            for p in sorted((results / noise).glob(f"runs/state/*/{task}/seed*.json"))
-        ]
+        records = [r for _, r in read_records(results / noise, f"runs/state/*/{task}/seed*.json")]
         if any(r["method"] in METHODS for r in records):
             out[noise, task] = records
     return out
@@ -281,7 +278,7 @@ def _paired_states(runs) -> tuple[float, float, float] | None:
 def pilot(results: Path) -> list[str]:
     """Issue 41's pilot: several candidates per state and a BC-only warm-up, against each seed's own ACT."""
     root = results / "campaign" / PILOT
-    records = [json.loads(p.read_text()) for p in sorted(root.glob("*/pick-place-v3/seed*.json"))]
+    records = [r for _, r in read_records(root, "*/pick-place-v3/seed*.json")]
     if not any(r["method"] in PILOT_METHODS for r in records):
         return []
     lines = ["## Several candidates per state, and a BC-only warm-up: the pilot (pick-place-v3, noisy)", "",

@@ -11,16 +11,16 @@ is a folder of seed*.json run records (one method on one task), e.g. the learnin
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
+from cqnas_lerobot.analysis.campaign_records import read_records
 from cqnas_lerobot.stats import iqm_difference_ci, probability_of_improvement_ci, stratified_bootstrap_ci
 
 
 def scores(folder: Path) -> tuple[list[int], np.ndarray]:
-    records = [json.loads(p.read_text()) for p in sorted(Path(folder).glob("seed*.json"))]
+    records = [record for _, record in read_records(folder)]
     if not records:
         raise SystemExit(f"compare_records: no seed*.json run records in {folder}")
     return [r["seed"] for r in records], np.array([r["final_success"] for r in records])

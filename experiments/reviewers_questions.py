@@ -15,11 +15,11 @@ experiments/campaign.py (`--noises clean`; every execution mode by default) and 
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
+from cqnas_lerobot.analysis.campaign_records import read_records
 from experiments import campaign
 from experiments.common.modes import ACT_MODES, CQNAS_MODES, default_mode, modes_of
 from experiments.common.report import write_up_main
@@ -38,7 +38,7 @@ MODE_METHODS = {"cqnas_k4": "CQN-AS K=4", "cqnas_k16": "CQN-AS K=16", "act": "AC
 
 
 def records(folder: Path) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted(folder.glob("seed*.json"))]
+    return [record for _, record in read_records(folder)]
 
 
 def _fmt(ci) -> str:

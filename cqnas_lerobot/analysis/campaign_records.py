@@ -20,12 +20,17 @@ COLUMNS = ["noise", "task", "method", "label", "seed", "offline_success", "final
            "env_steps", "online_episodes", "online_successes", "wall_s"]  # fmt: skip
 
 
+def read_records(folder: str | Path, pattern: str = "seed*.json") -> list[tuple[Path, dict]]:
+    """(path, record) of every run record under `folder` matching the glob `pattern`, in path order: the one
+    reader of committed records (the notebook's tables, experiments/' reports and comparisons)."""
+    return [(path, json.loads(path.read_text())) for path in sorted(Path(folder).glob(pattern))]
+
+
 def load_records(root: str | Path) -> pd.DataFrame:
     """Every `seed<N>.json` under root/<noise>/runs/, one row each, sorted; `online_solved` is the share of
     its own online episodes a run solved (NaN for offline-only methods such as ACT)."""
     rows = []
-    for path in sorted(Path(root).glob("*/runs/*/*/*/seed*.json")):
-        record = json.loads(path.read_text())
+    for path, record in read_records(root, "*/runs/*/*/*/seed*.json"):
         rows.append({**{k: record.get(k) for k in COLUMNS}, "curve": record.get("curve") or [],
                      "modes": record.get("modes") or {}, "path": path})  # fmt: skip
     runs = pd.DataFrame(rows, columns=[*COLUMNS, "curve", "modes", "path"])

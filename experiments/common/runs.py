@@ -8,6 +8,7 @@ from pathlib import Path
 
 from filelock import FileLock, Timeout
 
+from cqnas_lerobot.analysis.campaign_records import read_records
 from experiments.common.act import checkpoint_step, train_act
 from experiments.common.bc_prior import train_with_act_prior
 from experiments.common.cqnas import cqnas_args, train_cqnas
@@ -200,8 +201,7 @@ def _lock(run_dir: Path) -> FileLock:
 
 def run_records(folder: Path):
     """(path, record) of every run JSON under an experiment's <out>/runs/."""
-    for path in sorted(Path(folder).glob("runs/*/*/*/seed*.json")):
-        yield path, json.loads(path.read_text())
+    yield from read_records(folder, "runs/*/*/*/seed*.json")
 
 
 def find_reusable(args, run: Run, run_dir: Path) -> tuple[Path, dict] | None:
