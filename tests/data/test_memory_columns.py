@@ -5,7 +5,6 @@ from pathlib import Path
 
 import pytest
 import torch
-from dataset_factory import write_dataset
 from lerobot.datasets.dataset_reader import DatasetReader
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -24,27 +23,17 @@ def _items(root: Path, episodes) -> list[dict]:
     return [ds[i] for i in range(len(ds))]
 
 
-@pytest.fixture(scope="module")
-def image_dataset(tmp_path_factory) -> Path:
-    return write_dataset(
-        tmp_path_factory.mktemp("mem") / "ds",
-        [7, 3, 8],
-        rewards=True,
-        success_episodes=(0,),
-        use_videos=False,
-    )
-
-
 @pytest.mark.parametrize("episodes", [None, [0, 2]], ids=["all", "episodes_0_2"])
-def test_items_are_lerobots_own_bit_for_bit(image_dataset, episodes, monkeypatch):
+def test_items_are_lerobots_own_bit_for_bit(reward_dataset, episodes, monkeypatch):
+    """On conftest's 3-episode dataset with a PNG image column and reward columns."""
     monkeypatch.syspath_prepend(str(ROOT))
     plugin = importlib.import_module("experiments.baselines.memory_columns")  # as lerobot-train's loader does
     assert DatasetReader._query_hf_dataset is plugin.query_from_memory  # importing it installs it
     assert plugin.STOCK_QUERY.__module__ == "lerobot.datasets.dataset_reader"
     monkeypatch.setattr(DatasetReader, "_query_hf_dataset", plugin.STOCK_QUERY)
-    stock = _items(image_dataset, episodes)
+    stock = _items(reward_dataset, episodes)
     monkeypatch.setattr(DatasetReader, "_query_hf_dataset", plugin.query_from_memory)
-    held = _items(image_dataset, episodes)
+    held = _items(reward_dataset, episodes)
     assert len(held) == len(stock) == (18 if episodes is None else 15)
     for a, b in zip(stock, held, strict=True):
         assert a.keys() == b.keys()
