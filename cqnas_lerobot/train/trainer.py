@@ -430,11 +430,12 @@ class Trainer:
         and checkpoint. A stop requested in between is taken at the top of a step (stop_point)."""
         cfg, s = self.cfg, self.state
         if phase == "offline":
-            end, step, position = cfg.offline_steps, self.update, lambda: s.update
+            end, step, unit = cfg.offline_steps, self.update, "update"
         else:
-            end, step, position = cfg.online_steps, self.online_step, lambda: s.env_step
+            end, step, unit = cfg.online_steps, self.online_step, "env_step"
+        position = lambda: getattr(s, unit)  # noqa: E731 - where the phase is, in its budget's unit
         if self.is_main:
-            self.evaluate_if_skipped(phase, position(), end)
+            self.evaluate_if_skipped(phase, unit, end)
         bar = tqdm(total=end, initial=position(), desc=phase, dynamic_ncols=True, disable=not self.is_main)
         t0, start, last_success = time.perf_counter(), position(), None
         while (reached := position()) < end:
@@ -461,10 +462,11 @@ class Trainer:
                     "%s phase: success %.2f over %d episodes", phase, row["success_rate"], row["episodes"]
                 )
 
-    def evaluate_if_skipped(self, phase: str, position: int, end: int) -> None:
+    def evaluate_if_skipped(self, phase: str, unit: str, end: int) -> None:
         """A run stopped at once between a step and that step's evaluation (a second Ctrl-C, an error) saved
-        the step without it: the resumed run makes it first, so the curve has every point asked for."""
-        every, unit = self.cfg.eval_freq, "update" if phase == "offline" else "env_step"
+        the step without it: the resumed run makes it first, so the curve has every point asked for. `unit`:
+        the RunState counter the phase's budget counts ("update" or "env_step")."""
+        every, position = self.cfg.eval_freq, getattr(self.state, unit)
         due = position - position % every if every else 0  # the latest evaluation point reached
         if (
             0 < due
