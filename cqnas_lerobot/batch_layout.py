@@ -19,6 +19,8 @@ for the chunked backup), an item for time t holds (T = S + H observation slots):
     terminal                        bool []                 optional: its episode ended by termination (not
                                                             a time limit); absent: demo episodes terminated
     episode_index                   int64 []
+    mc_return                       float32 []              optional (calql_weight > 0): the discounted return
+                                                            from t to its episode's end, sum_i gamma^i r_{t+i}
     bc_proposal                     float32 [M, K, D_a]     optional (a BC prior): M chunks of the BC policy's first
                                                             K actions at o_{t+H} (raw; cqnas-train's replay caches
                                                             them per frame as a side column)
@@ -44,9 +46,10 @@ DEMO = "demo"
 TERMINAL = "terminal"
 PAD_SUFFIX = "_is_pad"
 BC_PROPOSAL = "bc_proposal"
+MC_RETURN = "mc_return"
 # Layout keys that LeRobot's batch converter drops (it keeps observation.*, action, next.reward / done, *_is_pad
 # and the dataset's index keys): processor_cqnas.layout_batch_to_transition carries them through.
-CARRIED_KEYS = (DEMO, TERMINAL, BC_PROPOSAL)
+CARRIED_KEYS = (DEMO, TERMINAL, BC_PROPOSAL, MC_RETURN)
 
 
 def observation_delta_indices(frame_stack: int, horizon: int) -> list[int]:

@@ -254,6 +254,7 @@ PILOT_METHODS = {
     "cqnas_k4_act_prior_pref_perturb6": "+ 6 perturbed chunks (std 0.1)",
     "cqnas_k4_act_prior_pref_bconly2000": "ACT alone for the first 2000 env steps",
     "cqnas_k4_act_prior_pref_box0.2": "+ the critic's search within +-0.2 of the chunk",
+    "cqnas_k4_act_prior_pref_calql": "+ Cal-QL's calibrated push-down (weight 1)",
     "cqnas_k4_act_prior_pref": "preference 0.01 alone (the control)",
 }
 

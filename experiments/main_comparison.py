@@ -77,6 +77,12 @@ METHODS = [
         kind="act_prior",
         overrides={"policy.action_sequence": 4, "policy.bc_preference": 0.01, "bc_only_steps": 2000},
     ),
+    Method(  # Cal-QL's calibration: the critic's best bin not valued above the demos' Monte-Carlo return
+        "cqnas_k4_act_prior_pref_calql",
+        "CQN-AS K=4 + ACT prior, preference 0.01, Cal-QL's calibrated push-down (weight 1)",
+        kind="act_prior",
+        overrides={"policy.action_sequence": 4, "policy.bc_preference": 0.01, "policy.calql_weight": 1.0},
+    ),
     Method(
         "cqnas_k4_act_prior_pref_acting",
         "CQN-AS K=4 + ACT prior, preference 0.01, acting only (no bootstrap proposal)",

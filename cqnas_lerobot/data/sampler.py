@@ -20,6 +20,9 @@ Side columns (`side`, e.g. a BC prior's proposals): arrays of one entry per stor
 its own name at the bootstrap observation of each window (slot S-1+H, clamped as the observations are). The
 buffer does not know what they hold; whoever fills them reads them (policy/bc_prior.py).
 
+Monte-Carlo returns (`return_gamma`, Cal-QL's calibration): with a discount set, every window also carries
+`mc_return`, the discounted sum of its episode's rewards from t to the end, computed once per stored episode.
+
 Sampling (`sampling=`): "frames" draws frames uniformly; "episodes" draws an episode uniformly, then a frame
 in it (the authors' replay: short, usually successful, episodes weigh more).
 """
@@ -34,6 +37,7 @@ import torch
 from cqnas_lerobot.batch_layout import (
     ACTION,
     DEMO,
+    MC_RETURN,
     OBS_STATE,
     PAD_SUFFIX,
     REWARD,
@@ -128,6 +132,9 @@ class EpisodeBuffer:
         self._demo_frames: np.ndarray | None = None  # cached flat indices of demo frames
         self._frames: np.ndarray | None = None  # cached flat indices of all frames (not final observations)
         self._side: dict[str, np.ndarray] = {}  # side columns {batch key: [rows, ...]}
+        self.return_gamma: float | None = None  # set: windows carry mc_return (discounted by it)
+        self._returns = np.zeros(0, np.float32)  # mc_return of the first len(...) rows, for return_gamma
+        self._returns_gamma: float | None = None
 
     # ── construction ──────────────────────────────────────────────────
     @classmethod
@@ -201,6 +208,25 @@ class EpisodeBuffer:
     def side_columns(self) -> dict[str, np.ndarray]:
         """{name: [rows, ...]} of the stored rows."""
         return {k: v[: self._n] for k, v in self._side.items()}
+
+    def returns_to_go(self, gamma: float) -> np.ndarray:
+        """[rows] the discounted return sum_i gamma^i r_{t+i} from each row to its episode's last frame (0 at a
+        stored final observation), extended for the episodes appended since the last call."""
+        if self._returns_gamma != gamma:
+            self._returns, self._returns_gamma = np.zeros(0, np.float32), gamma
+        done = len(self._returns)
+        if done < self._n:
+            parts = [self._returns]
+            for e in range(int(self._frame_episode[done]), self.num_episodes):
+                start, length = self._ep_start[e], self._ep_length[e]
+                out = np.zeros(length + self._ep_final[e], np.float32)
+                running = 0.0
+                for i in range(length - 1, -1, -1):  # backwards: G_t = r_t + gamma G_{t+1}
+                    running = float(self._rewards[start + i]) + gamma * running
+                    out[i] = running
+                parts.append(out)
+            self._returns = np.concatenate(parts)
+        return self._returns[: self._n]
 
     def row_frames(self) -> dict[str, np.ndarray]:
         """Every stored row's observation {state key: [rows, D], camera: uint8 [rows, 3, h, w]}."""
@@ -402,6 +428,8 @@ class EpisodeBuffer:
         batch[EPISODE_INDEX] = torch.from_numpy(np.asarray(self._ep_index, dtype=np.int64)[ep])
         for name, values in self._side.items():  # at the bootstrap observation: slot S-1+H of the window
             batch[name] = torch.from_numpy(values[obs_idx[:, self.frame_stack - 1 + self.horizon]])
+        if self.return_gamma is not None:
+            batch[MC_RETURN] = torch.from_numpy(self.returns_to_go(self.return_gamma)[t])
         return batch
 
     def sample(

@@ -56,6 +56,11 @@ class CQNASConfig(PreTrainedConfig):
         bc_lambda: Weight of each demo loss (1.0).
         bc_margin: Margin of the demo margin loss.
         use_margin_loss, use_dominance_loss: Switch the two demo losses (dominance needs C51).
+        calql_weight: Cal-QL's calibrated push-down (0 = off): on demo samples, the weight of the hinge
+            max(0, Q_best - G), Q_best the value of the critic's best bin at each level (given the demo's
+            coarser bins; level 1 is the critic's own argmax) and G the demo's Monte-Carlo return from t
+            (`mc_return`). The critic's own choice is then not valued above what the demos achieved, so early
+            online it does not override the BC prior on states it has not seen yet (the max-over-bins bias).
         critic: "action_sequence" (CQN-AS) or "cqn" (the CQN baseline; needs action_sequence=1).
         critic_target_tau: Polyak rate of the target critic, applied in `update()` every
             `critic_target_update_freq` optimizer steps (tau 1 with freq 100: the paper's state recipe's
@@ -142,6 +147,7 @@ class CQNASConfig(PreTrainedConfig):
     bc_margin: float = 0.01
     use_margin_loss: bool = True
     use_dominance_loss: bool = True
+    calql_weight: float = 0.0
     critic_target_tau: float = 0.02
     critic: str = "action_sequence"
     critic_target_update_freq: int = 1
@@ -241,7 +247,7 @@ class CQNASConfig(PreTrainedConfig):
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"`gamma` must be in (0, 1], got {self.gamma}.")
         for name in ("action_margin", "random_shift_pad", "exploration_std", "bc_preference", "bc_perturbations",
-                     "bc_perturbation_std", "bc_box_radius"):  # fmt: skip
+                     "bc_perturbation_std", "bc_box_radius", "calql_weight"):  # fmt: skip
             if not getattr(self, name) >= 0:  # NaN too
                 raise ValueError(f"`{name}` must be >= 0, got {getattr(self, name)}.")
         if not self.bc_samples >= 1:

@@ -12,6 +12,8 @@ each sample's window t .. t+H-1 exactly as cqnas-train's loader + sampler do:
     terminal             [N]     the sample's episode ended by termination: the last frame of a
                                  successful episode is terminal (labels.py), as cqnas-train's sampler gives it
     demo                 [N]     the sample's episode is successful
+    mc_return            [N]     with `return_gamma` (Cal-QL): gamma^(frames to the episode's last) on a successful
+                                 episode, 0 elsewhere (the sparse reward's discounted return from t)
 
 At construction it also refuses a dataset with NaN/inf in the action, the state or the reward it trains on
 (LeRobot's per-episode stats name the episodes), before lerobot-train takes its first step.
@@ -108,9 +110,12 @@ class DatasetLabeller(torch.nn.Module):
     """Labels lerobot-train batches; inactive (an empty table) without dataset metadata, as under
     cqnas-train, whose loader labels the frames itself with the same rule."""
 
-    def __init__(self, rule: labels.LabelRule, horizon: int, dataset_meta=None, finite_keys=()):
+    def __init__(
+        self, rule: labels.LabelRule, horizon: int, dataset_meta=None, finite_keys=(), return_gamma=None
+    ):
         super().__init__()
         self.rule, self.horizon, self.finite_keys = rule, horizon, list(finite_keys)
+        self.return_gamma = return_gamma
         episode_end, episode_success = torch.zeros(0, dtype=torch.long), torch.zeros(0, dtype=torch.bool)
         self.reward_column = False
         if dataset_meta is not None and getattr(dataset_meta, "root", None) is not None:
@@ -123,6 +128,11 @@ class DatasetLabeller(torch.nn.Module):
                     f"'{bl.REWARD}'; rename the column to {bl.REWARD} or use --policy.reward_from=success"
                 )
             self.reward_column = rule.reward_from == "column"
+            if self.reward_column and return_gamma is not None:
+                raise ValueError(
+                    "--policy.calql_weight > 0 with reward_from='column': lerobot-train windows hold H rewards, not "
+                    "the episode's return; use --policy.reward_from=success or train with cqnas-train"
+                )
             checked = [k for k in self.finite_keys if k in features]
             check_finite(dataset_meta, checked + ([rule.reward_key] if self.reward_column else []))
             warn_without_env((dataset_meta.stats or {}).get(bl.ACTION), dataset_meta.repo_id)  # no env here
@@ -185,4 +195,7 @@ class DatasetLabeller(torch.nn.Module):
         if not isinstance(batch.get(bl.REWARD + bl.PAD_SUFFIX), Tensor):
             out[bl.REWARD + bl.PAD_SUFFIX] = q > last  # LeRobot gives it only with a next.reward column
         out[TERMINAL], out[bl.DEMO] = terminal, self.episode_success[ep]
+        if self.return_gamma is not None:
+            to_end = (last[:, 0] - index).float()
+            out[bl.MC_RETURN] = self.episode_success[ep].float() * self.return_gamma**to_end
         return out

@@ -56,6 +56,13 @@ def margin_loss(q: Tensor, demo_idx: Tensor, margin: float) -> Tensor:
     return (hinge * not_demo).sum(-1) / q.shape[-1]
 
 
+def calibration_excess(q: Tensor, mc_return: Tensor) -> Tensor:
+    """max(0, max_b Q(b) - G): q [N, ..., B], mc_return [N] -> [N, ...]. Cal-QL's calibrated push-down: its
+    gradient pushes the best bin down while its value exceeds the Monte-Carlo return, and not below it."""
+    best = q.amax(-1)
+    return F.relu(best - mc_return.view(-1, *[1] * (best.dim() - 1)))
+
+
 def dominance_loss(logits: Tensor, demo_idx: Tensor) -> Tensor:
     """First-order stochastic dominance of the demo bin's return distribution over every other bin.
 

@@ -66,8 +66,9 @@ class CQNASPolicy(PreTrainedPolicy):
         self.register_buffer("level_ids", torch.arange(c.levels), persistent=False)
         # Reward / terminal / demo labels of lerobot-train batches from the dataset metadata (labels.py's rule).
         self.labeller = DatasetLabeller(
-            config.label_rule, config.horizon, dataset_meta, [bl.ACTION, *self.state_keys]
-        )
+            config.label_rule, config.horizon, dataset_meta, [bl.ACTION, *self.state_keys],
+            return_gamma=c.gamma if c.calql_weight > 0 else None,
+        )  # fmt: skip
         self.bc: BCProposer | None = None
         if c.bc_policy_path:
             self._attach_bc_prior(
@@ -235,6 +236,11 @@ class CQNASPolicy(PreTrainedPolicy):
             dominance = losses.masked_mean(dominance, demo)
             loss = loss + cfg.bc_lambda * dominance
             info["dominance_loss"] = dominance.detach()
+        if cfg.calql_weight > 0:  # Cal-QL: the best bin's value not above the demo's Monte-Carlo return
+            over = losses.calibration_excess(q, batch[bl.MC_RETURN].float())
+            calibration = losses.masked_mean((over * weight).sum((1, 2, 3)) / per_sample, demo)
+            loss = loss + cfg.calql_weight * calibration
+            info["calibration_loss"] = calibration.detach()
         with torch.no_grad():
             q_chosen = c51.expected_q(chosen, self.support) if cfg.use_distributional else chosen[..., 0]
         info.update(q_mean=q_chosen.mean(), return_mean=returns.mean())

@@ -25,9 +25,20 @@ ONLINE_EPISODE_INDEX = 100_000_000  # online episodes are numbered from here (th
 
 
 class ReplayMixer:
-    def __init__(self, offline: EpisodeBuffer, online: EpisodeBuffer, sampling: str = "frames"):
+    """return_gamma: both buffers' windows carry their Monte-Carlo return, discounted by it (Cal-QL)."""
+
+    def __init__(
+        self,
+        offline: EpisodeBuffer,
+        online: EpisodeBuffer,
+        sampling: str = "frames",
+        return_gamma: float | None = None,
+    ):
         self.offline, self.online, self.sampling = offline, online, sampling
+        self.return_gamma = return_gamma
         self.buffers = (offline, online)
+        for buffer in self.buffers:
+            buffer.return_gamma = return_gamma
 
     def _pool_size(self, buffer: EpisodeBuffer, demo_only: bool) -> int:
         if self.sampling == "episodes":
@@ -53,6 +64,7 @@ class ReplayMixer:
     def load_online(self, arrays: dict[str, np.ndarray]) -> None:
         """The online replay of a checkpoint (buffer_arrays) in place of the current one."""
         self.online = buffer_from_arrays(self.offline, arrays)
+        self.online.return_gamma = self.return_gamma
         self.buffers = (self.offline, self.online)
 
 

@@ -123,7 +123,8 @@ def build_replay(cfg: CQNASTrainConfig, data: OfflineData, proposer) -> ReplayMi
         offline.set_side(name, values)
         log.info("BC prior %s: %s for %d demo frames (%.1f s)", pcfg.bc_policy_path, name, offline.num_frames,
                  time.perf_counter() - t0)  # fmt: skip
-    return ReplayMixer(offline, empty_like(offline), cfg.replay_sampling)
+    return_gamma = pcfg.gamma if pcfg.calql_weight > 0 else None  # Cal-QL reads the Monte-Carlo returns
+    return ReplayMixer(offline, empty_like(offline), cfg.replay_sampling, return_gamma)
 
 
 class Trainer:

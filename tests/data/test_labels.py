@@ -90,6 +90,28 @@ def test_plugin_labels_equal_the_loaders(random_dataset, rule):
         np.testing.assert_array_equal(labelled[bl.DEMO].numpy(), sampled[bl.DEMO].numpy())
 
 
+def test_plugin_mc_return_equals_the_samplers(random_dataset):
+    """Cal-QL's Monte-Carlo return under lerobot-train (from the episode bounds) is the one cqnas-train's
+    sampler sums from the loader's rewards, frame by frame (the sparse success reward)."""
+    root, _, meta, batches = random_dataset
+    data = load_dataset(DatasetConfig(repo_id="test/ds", root=str(root), camera_keys=[]))
+    cfg = policy_config(meta, calql_weight=1.0)
+    labelled = CQNASPolicy(cfg, dataset_meta=meta).label_rewards(batches["n_step"])
+    buffer = data.to_buffer(cfg.frame_stack, cfg.action_sequence, cfg.horizon)
+    buffer.return_gamma = cfg.gamma
+    expected = buffer.gather(np.arange(data.num_frames))[bl.MC_RETURN]
+    assert (expected > 0).any() and (expected < 1).any()  # discounted returns, not all 0 or 1
+    torch.testing.assert_close(labelled[bl.MC_RETURN], expected)
+
+
+def test_plugin_mc_return_refuses_a_reward_column(random_dataset):
+    root, has_rewards, meta, _ = random_dataset
+    if not has_rewards:
+        pytest.skip("needs the reward column")
+    with pytest.raises(ValueError, match="calql_weight > 0 with reward_from='column'"):
+        CQNASPolicy(policy_config(meta, calql_weight=1.0, reward_from="column"), dataset_meta=meta)
+
+
 def test_reward_less_dataset_gets_sparse_success_rewards(random_dataset):
     """What a user of a teleoperated dataset relies on: reward 1 exactly at each episode's last frame."""
     root, has_rewards, meta, batches = random_dataset

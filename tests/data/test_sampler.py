@@ -234,3 +234,35 @@ def test_side_columns_handed_out_at_the_bootstrap_observation(S, K, H, final):
     torch.testing.assert_close(adopted.gather(t)["bc_proposal"], batch["bc_proposal"])
     with pytest.raises(ValueError, match=r"side columns \[\] != the buffer's \['bc_proposal'\]"):
         buf.append_episode(eps[0]["actions"], eps[0]["rewards"], states=eps[0]["states"])
+
+
+@pytest.mark.parametrize("final", [False, True])
+def test_mc_return_matches_a_loop_over_each_episode(final):
+    """With return_gamma set, item t carries sum_i gamma^i r_{t+i} to its episode's end, also for episodes
+    appended after the first samples (the cache extends) and on a buffer adopted from arrays."""
+    rng, gamma = np.random.default_rng(3), 0.9
+    eps = random_episodes(rng)
+    buf = EpisodeBuffer(2, 3, 2, action_dim=3, state_dim=5, capacity=4)
+    buf.return_gamma = gamma
+
+    def check(buffer, n_episodes):
+        t = buffer.sample_indices(200, rng)
+        got = buffer.gather(t)["mc_return"].numpy()
+        for i, flat in enumerate(t.tolist()):
+            ep = int(buffer._frame_episode[flat])
+            assert ep < n_episodes
+            rewards = eps[ep]["rewards"][flat - buffer._ep_start[ep] :]
+            assert got[i] == pytest.approx(sum(gamma**j * r for j, r in enumerate(rewards)), rel=1e-5)
+
+    for e, ep in enumerate(eps):
+        final_frame = {"observation.state": rng.normal(size=5).astype(np.float32)} if final else None
+        buf.append_episode(ep["actions"], ep["rewards"], states=ep["states"], final_frame=final_frame)
+        if e in (2, len(eps) - 1):
+            check(buf, e + 1)
+    adopted = EpisodeBuffer.from_arrays(2, 3, 2, actions=buf._actions[: buf._n], rewards=buf._rewards[: buf._n],
+                                        episode_lengths=np.array(buf._ep_length), demo=np.array(buf._ep_demo),
+                                        final_frame=np.array(buf._ep_final), states=buf._states[: buf._n])  # fmt: skip
+    adopted.return_gamma = gamma
+    check(adopted, len(eps))
+    adopted.return_gamma = None  # without a discount no window carries it
+    assert "mc_return" not in adopted.gather(np.arange(3))

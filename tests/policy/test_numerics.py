@@ -193,3 +193,40 @@ def test_gru_over_steps_equals_torch_gru():
     (g_ref,) = torch.autograd.grad(ref.square().sum(), x)
     (g_out,) = torch.autograd.grad(gru_over_steps(gru, x).square().sum(), x)
     assert torch.allclose(g_out, g_ref, atol=1e-5)
+
+
+@pytest.mark.parametrize("distributional", [False, True])
+def test_calibration_term_matches_a_loop_over_demo_samples(distributional):
+    """calql_weight w adds w * mean over demo samples of the mean over (level, step, dim) of
+    max(0, max_bin Q - G), Q the critic's values given the demo's coarser bins (no-demo samples add nothing)."""
+    from policy_factory import make_batch, make_config
+
+    from cqnas_lerobot import batch_layout as bl
+    from cqnas_lerobot.policy import CQNASPolicy
+
+    torch.manual_seed(0)
+    policy = CQNASPolicy(make_config(image=False, use_distributional=distributional, calql_weight=0.7)).eval()
+    for p in policy.critic.parameters():  # a random critic (its output layer starts at zero)
+        p.data.normal_(0.0, 0.3)
+    batch = make_batch(policy.config, n=6, seed=1)
+    batch[bl.DEMO] = torch.tensor([1, 0, 1, 1, 0, 1], dtype=torch.bool)
+    cfg = policy.config
+    with torch.no_grad():  # the critic's values at the demo's coarser bins, as the loss computes them
+        logits = policy.critic(policy.critic.embed(*policy.observation_features(batch, slice(0, 2), False)),
+                               codec.previous_level_actions(codec.encode(batch[bl.ACTION], cfg.levels, cfg.bins),
+                                                            cfg.bins).movedim(0, 1), policy.level_ids)  # fmt: skip
+        q = c51.expected_q(logits, policy.support) if distributional else logits[..., 0]
+    best = q.amax(-1)  # [N, L, K, D]
+    batch[bl.MC_RETURN] = best.flatten(1).median(1).values  # some entries above G, some below
+    ref, demos = 0.0, 0
+    for i in range(6):
+        if batch[bl.DEMO][i]:
+            excess = [max(0.0, v - batch[bl.MC_RETURN][i].item()) for v in best[i].flatten().tolist()]
+            assert 0 < sum(e > 0 for e in excess) < len(excess)
+            ref, demos = ref + sum(excess) / len(excess), demos + 1
+    with torch.no_grad():
+        loss, info = policy.compute_losses(batch)
+        policy.config.calql_weight = 0.0
+        plain, _ = policy.compute_losses(batch)
+    assert info["calibration_loss"].item() == pytest.approx(ref / demos, rel=1e-4)
+    assert (loss - plain).item() == pytest.approx(0.7 * ref / demos, rel=1e-4)
