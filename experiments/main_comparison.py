@@ -28,6 +28,8 @@ OFFLINE_STEPS = 300  # gradient updates on the demos
 ONLINE_STEPS = 1500  # env steps, one update each
 EVAL_EPISODES = 10
 DATASET_EPISODES = 20
+# The hybrids below ran with the noise on the critic's own sequence (IBRL's placement), before it became an option
+IBRL_NOISE = {"policy.exploration_noise": "critic_sequence"}
 METHODS = [
     Method("cqnas_k16", "CQN-AS K=16", overrides={"policy.action_sequence": 16}),
     Method("cqnas_k4", "CQN-AS K=4", overrides={"policy.action_sequence": 4}),
@@ -39,19 +41,19 @@ METHODS = [
         "cqnas_k4_act_prior",
         "CQN-AS K=4 + ACT prior",
         kind="act_prior",
-        overrides={"policy.action_sequence": 4},
+        overrides={**IBRL_NOISE, "policy.action_sequence": 4},
     ),
     Method(
         "cqnas_k4_act_prior_acting",
         "CQN-AS K=4 + ACT prior, acting only (no bootstrap proposal)",
         kind="act_prior",
-        overrides={"policy.action_sequence": 4, "policy.bc_in_target": False},
+        overrides={**IBRL_NOISE, "policy.action_sequence": 4, "policy.bc_in_target": False},
     ),
     Method(  # ACT's sequence kept unless the critic's own is better by more than the demo margin (bc_margin)
         "cqnas_k4_act_prior_pref",
         "CQN-AS K=4 + ACT prior, preference 0.01 (the demo margin)",
         kind="act_prior",
-        overrides={"policy.action_sequence": 4, "policy.bc_preference": 0.01},
+        overrides={**IBRL_NOISE, "policy.action_sequence": 4, "policy.bc_preference": 0.01},
     ),
     # Several candidates per state, each scored by the critic (acting and target), and a BC-only warm-up
     Method(
@@ -59,6 +61,7 @@ METHODS = [
         "CQN-AS K=4 + ACT prior, preference 0.01, 6 perturbed ACT chunks (std 0.1): 8 candidates",
         kind="act_prior",
         overrides={
+            **IBRL_NOISE,
             "policy.action_sequence": 4,
             "policy.bc_preference": 0.01,
             "policy.bc_perturbations": 6,
@@ -69,25 +72,55 @@ METHODS = [
         "cqnas_k4_act_prior_pref_box0.2",
         "CQN-AS K=4 + ACT prior, preference 0.01, the critic's search in a box of +-0.2 around ACT's chunk",
         kind="act_prior",
-        overrides={"policy.action_sequence": 4, "policy.bc_preference": 0.01, "policy.bc_box_radius": 0.2},
+        overrides={
+            **IBRL_NOISE,
+            "policy.action_sequence": 4,
+            "policy.bc_preference": 0.01,
+            "policy.bc_box_radius": 0.2,
+        },
     ),
     Method(
         "cqnas_k4_act_prior_pref_bconly2000",
         "CQN-AS K=4 + ACT prior, preference 0.01, ACT alone for the first 2000 online env steps",
         kind="act_prior",
-        overrides={"policy.action_sequence": 4, "policy.bc_preference": 0.01, "bc_only_steps": 2000},
+        overrides={
+            **IBRL_NOISE,
+            "policy.action_sequence": 4,
+            "policy.bc_preference": 0.01,
+            "bc_only_steps": 2000,
+        },
     ),
     Method(  # Cal-QL's calibration: the critic's best bin not valued above the demos' Monte-Carlo return
         "cqnas_k4_act_prior_pref_calql",
         "CQN-AS K=4 + ACT prior, preference 0.01, Cal-QL's calibrated push-down (weight 1)",
         kind="act_prior",
-        overrides={"policy.action_sequence": 4, "policy.bc_preference": 0.01, "policy.calql_weight": 1.0},
+        overrides={
+            **IBRL_NOISE,
+            "policy.action_sequence": 4,
+            "policy.bc_preference": 0.01,
+            "policy.calql_weight": 1.0,
+        },
+    ),
+    Method(  # the noise on the executed action, as plain CQN-AS: "+ ACT prior" then changes one thing
+        "cqnas_k4_act_prior_pref_noise_executed",
+        "CQN-AS K=4 + ACT prior, preference 0.01, exploration noise on the executed action",
+        kind="act_prior",
+        overrides={
+            "policy.action_sequence": 4,
+            "policy.bc_preference": 0.01,
+            "policy.exploration_noise": "executed",
+        },
     ),
     Method(
         "cqnas_k4_act_prior_pref_acting",
         "CQN-AS K=4 + ACT prior, preference 0.01, acting only (no bootstrap proposal)",
         kind="act_prior",
-        overrides={"policy.action_sequence": 4, "policy.bc_preference": 0.01, "policy.bc_in_target": False},
+        overrides={
+            **IBRL_NOISE,
+            "policy.action_sequence": 4,
+            "policy.bc_preference": 0.01,
+            "policy.bc_in_target": False,
+        },
     ),
 ]
 # LeRobot's ACT, CPU-sized (defaults: dim 512, ff 3200, 4+4 layers, 40M parameters: ~6 s/update here),

@@ -14,6 +14,7 @@ CRITICS = ("action_sequence", "cqn")
 ACTING_CRITICS = ("target", "online")
 PADDED_STEPS = ("train", "mask")
 EXECUTIONS = ("temporal_ensemble", "open_loop", "first_action")
+EXPLORATION_NOISES = ("executed", "critic_sequence")
 BC_SELECTIONS = ("argmax", "softmax")
 
 
@@ -71,14 +72,17 @@ class CQNASConfig(PreTrainedConfig):
             (the authors' code: every loss covers all K steps, so heads k > 0 also learn where the reward
             is) or "mask" (left out of every loss; the campaign's runs were made with it).
         optimizer_lr, optimizer_weight_decay, optimizer_grad_clip_norm: AdamW preset (clip 0 = off).
-        exploration_std: Gaussian noise on executed (normalised) actions when exploration is switched on.
+        exploration_std: Std of the Gaussian exploration noise (normalised actions) when exploration is on.
+        exploration_noise: Where that noise goes, with or without a BC prior: "executed" (the action sent to
+            the env, after the execution mode; the authors' code) or "critic_sequence" (the critic's own greedy
+            sequence before any choice or execution: with a BC prior IBRL's placement, the proposals unnoised).
         execution: How select_action runs sequences: "temporal_ensemble" (paper), "open_loop" (query every
             K steps, run the sequence), "first_action" (query every step, run a_t).
         temporal_ensemble_m: Ensemble weight exp(-m * i), i = 0 the oldest prediction.
         bc_policy_path: A frozen LeRobot BC policy (folder or hub id; ACT, or any policy with
             `predict_action_chunk` and one observation frame) whose chunk's first K actions are proposed to
-            the critic, IBRL-style: the acting critic scores its own greedy sequence (exploration noise on
-            that one only) and the proposal, and the better one is executed; in the TD target the better of
+            the critic, IBRL-style: the acting critic scores its own greedy sequence and the proposal, and
+            the better one is executed; in the TD target the better of
             the greedy sequence and the proposal at s' is bootstrapped (`bc_in_target`). None: plain CQN-AS.
         bc_input_aliases: `<BC input key>=<dataset key>` for BC inputs the dataset names differently (a
             state-only ACT reads observation.environment_state: `observation.environment_state=observation.state`).
@@ -159,6 +163,7 @@ class CQNASConfig(PreTrainedConfig):
     optimizer_grad_clip_norm: float = 0.0
 
     exploration_std: float = 0.01
+    exploration_noise: str = "executed"
     execution: str = "temporal_ensemble"
     temporal_ensemble_m: float = 0.01
 
@@ -226,6 +231,7 @@ class CQNASConfig(PreTrainedConfig):
             "acting_critic": ACTING_CRITICS,
             "padded_steps": PADDED_STEPS,
             "execution": EXECUTIONS,
+            "exploration_noise": EXPLORATION_NOISES,
             "bc_selection": BC_SELECTIONS,
         }
         for name, allowed in choices.items():

@@ -120,7 +120,7 @@ class CQNASPolicy(PreTrainedPolicy):
         return [p for n, p in self.named_parameters() if not n.startswith("critic_target.")]
 
     def exploration(self, enabled: bool = True) -> "CQNASPolicy":
-        """Switch Gaussian exploration noise (std `exploration_std`) on executed actions. Off by default."""
+        """Switch Gaussian exploration noise (std `exploration_std`, placed by `exploration_noise`). Off by default."""
         self._explore = enabled
         return self
 
@@ -300,24 +300,25 @@ class CQNASPolicy(PreTrainedPolicy):
             action = plan()[:, 0]
         else:
             action = self._ensembler.update(plan())
-        if explore and self.bc is None:  # with a prior the noise went on the critic's candidate
+        if explore and cfg.exploration_noise == "executed":
             action = (action + cfg.exploration_std * torch.randn_like(action)).clamp(-1.0, 1.0)
         return action
 
     def _plan(self, stacked: dict[str, Tensor], batch: dict[str, Tensor], explore: bool) -> Tensor:
-        """The sequence [B, K, D] to execute: the acting critic's greedy one; with a BC prior, the best of it
-        (plus exploration noise when exploring) and the BC prior's candidates, by the acting critic's score;
-        the first BC proposal while the critic may not override it yet (a BC-only warm-up)."""
+        """The sequence [B, K, D] to execute: the acting critic's greedy one (plus exploration noise when exploring
+        with exploration_noise="critic_sequence"); with a BC prior, the best of it and the BC prior's candidates,
+        by the acting critic's score; the first BC proposal while the critic may not override it yet (a BC-only
+        warm-up)."""
         cfg = self.config
         critic = self.critic_target if cfg.acting_critic == "target" else self.critic
         with self._autocast():
             img, state = self.observation_features(stacked, slice(0, cfg.frame_stack), augment=False)
             hws = critic.embed(img, state)
             own = codec.decode(self._greedy_bins(critic, hws).movedim(1, 0), cfg.bins)
+            if explore and cfg.exploration_noise == "critic_sequence":
+                own = (own + cfg.exploration_std * torch.randn_like(own)).clamp(-1.0, 1.0)
             if self.bc is None:
                 return own
-            if explore:
-                own = (own + cfg.exploration_std * torch.randn_like(own)).clamp(-1.0, 1.0)
             proposal = self.bc.proposal(batch)
             if not self.bc.critic_may_override:
                 self.bc.count("explore" if explore else "greedy", torch.ones(len(own), dtype=torch.bool))

@@ -281,6 +281,31 @@ def test_bc_only_warm_up_executes_the_proposal(act_dir, stats):
     assert policy.bc.pop_share("greedy") == 1.0
 
 
+@pytest.mark.parametrize("placement", ["executed", "critic_sequence"])
+def test_exploration_noise_goes_where_the_config_says_with_a_prior_as_without(act_dir, stats, placement):
+    """exploration_noise="executed" (the default, plain CQN-AS's): the action sent to the env is noised whatever
+    was chosen, the BC chunk too; "critic_sequence": only the critic's own sequence is, so an executed chunk
+    is ACT's exactly. The same holds without a prior: "executed" noises the greedy action."""
+    state = torch.rand(4, STATE_DIM) * 2 - 1
+    batch = {bl.OBS_STATE: state.clone(), raw_key(bl.OBS_STATE): state}
+    policy = random_critic_policy(act_dir, stats, execution="first_action", exploration_std=0.3,
+                                  exploration_noise=placement)  # fmt: skip
+    policy.bc.critic_may_override = False  # the BC chunk is executed (the warm-up)
+    chunk = policy.bc.proposal(batch)[:, 0, 0]
+    noise = policy.select_action(batch, explore=True) - chunk
+    if placement == "executed":
+        assert noise.abs().min() > 0 and noise.std().item() == pytest.approx(0.3, rel=0.6)
+    else:
+        assert noise.abs().max() == 0
+    plain = CQNASPolicy(make_config(STATE_DIM, ACTION_DIM, image=False, frame_stack=1, execution="first_action",
+                                    exploration_std=0.3, exploration_noise=placement)).eval()  # fmt: skip
+    for p in plain.critic_target.parameters():  # a random critic: its greedy action has no ties to break
+        p.data.normal_(0.0, 0.3)
+    greedy = plain.predict_action_chunk({bl.OBS_STATE: state})[:, 0]
+    torch.testing.assert_close(plain.select_action({bl.OBS_STATE: state}), greedy, rtol=0, atol=0)
+    assert (plain.select_action({bl.OBS_STATE: state}, explore=True) - greedy).abs().min() > 0  # either way
+
+
 def test_stochastic_prior_gives_bc_samples_chunks_per_state(stats, tmp_path):
     """bc_samples=3 with a Diffusion Policy: three different chunks per state, cached per frame as [N, 3, K, D]."""
     import numpy as np

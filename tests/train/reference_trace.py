@@ -3,7 +3,7 @@
 Two runs on a 6-episode reach-v3 state dataset (cqnas-datagen), each 300 offline updates + 200 online env
 steps: `plain` (the default critic: distributional, dueling, 1-step) and `bc_prior` (the campaign's state recipe:
 scalar Q, 3-step, hard target copy every 100 updates, one update per two env steps, with a fixed-seed LeRobot
-ACT as the BC prior, preference 0.01). The trace is every metric cqnas-train logs every 10 updates and every
+ACT as the BC prior, preference 0.01, the noise on the critic's own sequence as the campaign's hybrids). The trace is every metric cqnas-train logs every 10 updates and every
 evaluation's per-episode outcomes.
 
 Floating-point results depend on the CPU's instruction set (MKL and ATen pick kernels by it), so the trace is
@@ -69,7 +69,7 @@ def run_config(kind: str, dataset, work: Path):
     if kind == "bc_prior":
         policy |= CAMPAIGN_STATE_RECIPE | dict(
             bc_policy_path=str(make_act(dataset, work / "act")), bc_preference=0.01,
-            bc_input_aliases=["observation.environment_state=observation.state"],
+            bc_input_aliases=["observation.environment_state=observation.state"], exploration_noise="critic_sequence",
         )  # fmt: skip
         run = dict(utd_ratio=0.5)
     return CQNASTrainConfig(
