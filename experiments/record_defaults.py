@@ -21,7 +21,11 @@ from experiments.common.spec import ROOT
 # policy field -> (the value the earlier code behaved as, the field it follows in the config, which records)
 BEFORE = {
     # the noise went on the critic's own sequence with a BC prior (on the executed action without one)
-    "exploration_noise": ("critic_sequence", "exploration_std", lambda policy: bool(policy.get("bc_policy_path"))),
+    "exploration_noise": (
+        "critic_sequence",
+        "exploration_std",
+        lambda policy: bool(policy.get("bc_policy_path")),
+    ),
 }
 
 
