@@ -255,6 +255,7 @@ PILOT_METHODS = {
     "cqnas_k4_act_prior_pref_bconly2000": "ACT alone for the first 2000 env steps",
     "cqnas_k4_act_prior_pref_box0.2": "+ the critic's search within +-0.2 of the chunk",
     "cqnas_k4_act_prior_pref_calql": "+ Cal-QL's calibrated push-down (weight 1)",
+    "cqnas_k4_act_prior_pref_noise_executed": "exploration noise on the executed action (ACT's chunk too)",
     "cqnas_k4_act_prior_pref": "preference 0.01 alone (the control)",
 }
 
@@ -262,27 +263,49 @@ PILOT_METHODS = {
 def _paired_states(runs) -> tuple[float, float, float] | None:
     """Hybrid - its own ACT over every (seed, start state) pair: mean and a 95% bootstrap interval over the
     pairs (10k draws, fixed seed); None where a record lacks its ACT's per-episode outcomes."""
-    pairs = [
-        float(h) - float(a)
-        for r in runs
-        if r.get("act_successes")
-        for h, a in zip(r["final_successes"], r["act_successes"], strict=True)
-    ]
-    if not pairs or len(pairs) != sum(len(r["final_successes"]) for r in runs):
+    if not all(r.get("act_successes") for r in runs):
         return None
-    x = np.asarray(pairs)
+    return _pair_interval([(r["final_successes"], r["act_successes"]) for r in runs])
+
+
+def _pair_interval(outcomes) -> tuple[float, float, float]:
+    """Mean of a - b over the start states of every (a, b) pair of per-episode outcome lists, and its 95%
+    bootstrap interval over those states (10k draws, fixed seed)."""
+    x = np.asarray(
+        [float(h) - float(a) for ours, theirs in outcomes for h, a in zip(ours, theirs, strict=True)]
+    )
     draws = np.random.default_rng(0).integers(0, len(x), (10_000, len(x)))
     lo, hi = np.percentile(x[draws].mean(1), [2.5, 97.5])
     return float(x.mean()), float(lo), float(hi)
 
 
+def _at_validated_best_modes(records, method, runs) -> str | None:
+    """Hybrid - its own ACT, each at its best execution mode chosen on the validation start states (over the
+    pilot's seeds of each), paired by start state; None where the modes or ACT's validation are missing."""
+    best = campaign.best_modes(records, "pick-place-v3")
+    chosen = campaign.chosen_on(records, "pick-place-v3")
+    if chosen.get(method) != "validation" or chosen.get("act") != "validation":
+        return None
+    acts = {r["seed"]: r for r in _runs(records, "act")}
+    if not all(r["seed"] in acts for r in runs):
+        return None
+    (ours, _), (theirs, _) = best[method], best["act"]
+    d = _pair_interval(
+        [(r["modes"][ours]["successes"], acts[r["seed"]]["modes"][theirs]["successes"]) for r in runs]
+    )
+    return f"at the validated best modes ({ours} against ACT's {theirs}) {_ci(d)}"
+
+
 def pilot(results: Path) -> list[str]:
-    """Issue 41's pilot: several candidates per state and a BC-only warm-up, against each seed's own ACT."""
+    """Issue 41's pilot: several candidates per state, a BC-only warm-up, a calibrated critic and the noise's
+    placement, against each seed's own ACT."""
     root = results / "campaign" / PILOT
     records = [r for _, r in read_records(root, "*/pick-place-v3/seed*.json")]
     if not any(r["method"] in PILOT_METHODS for r in records):
         return []
-    lines = ["## Several candidates per state, and a BC-only warm-up: the pilot (pick-place-v3, noisy)", "",
+    lines = ["## Candidates for the online phase: the pilot (pick-place-v3, noisy)", "",
+             "Several candidates per state, a BC-only warm-up, Cal-QL's calibrated critic and where the exploration "
+             "noise goes, each on its own beside the control.", "",
              "The same recipe and budget as above, on the cell where the online phase added nothing; every hybrid "
              "of a seed starts from the same ACT (its folder and per-episode outcomes in the record), so "
              "'hybrid - ACT' is paired by start state. Records: "
@@ -311,6 +334,7 @@ def pilot(results: Path) -> list[str]:
         means = [np.mean([(_curve_at(r, t) or {}).get("success_rate", np.nan) for r in runs]) for t in steps]
         low = int(np.nanargmin(means))
         paired = _paired_states(runs)
+        at_best = _at_validated_best_modes(records, method, runs)
         summary.append(
             f"- **{name}** ({_seeds(runs)}): mean at the end {np.mean([r['final_success'] for r in runs]):.2f}; "
             f"online gain {np.mean([r['final_success'] - r['offline_success'] for r in runs]):+.2f} (goal >= "
@@ -318,7 +342,7 @@ def pilot(results: Path) -> list[str]:
             f"{offline:.2f} after the offline phase (goal: >= {offline - 0.05:.2f}); hybrid - its own ACT "
             f"{np.mean([r['final_success'] - r['act_success'] for r in runs]):+.2f}"
             + (f", per start state {_ci(paired)} over {len(runs) * len(runs[0]['final_successes'])} pairs"
-               if paired else "") + " (goal >= +0.10)."
+               if paired else "") + " (goal >= +0.10)" + (f"; {at_best}" if at_best else "") + "."
         )  # fmt: skip
     return [*lines, "", *summary, "",
             "Two seeds: a pilot that ranks the candidates, not a claim; the intervals are over start states of "
