@@ -9,8 +9,10 @@ the bootstrap also scores the BC prior's candidates at s'; one acting step (sele
 proposes and every candidate is scored (and ACT's chunk alone, the part of it that is ACT); and proposing for
 stored frames (once per demo frame at load, once per online frame when its episode is stored). Columns: the
 hybrid with 2 candidates (the critic's greedy sequence and ACT's chunk), with 8 (+ 6 perturbed copies of the
-chunk) and with 3 (+ the critic's search in a box around the chunk: one more greedy search). ACT is the
-campaign's (dim 128, ff 512, 2 + 1 layers, chunk 16).
+chunk) and with 3 (+ the critic's search in a box around the chunk: one more greedy search); Cal-QL's
+calibration on the 2-candidate hybrid; and a stochastic prior, LeRobot's Diffusion Policy with a CPU-sized UNet
+(down dims 64 / 128 / 256, horizon 16, 10 DDIM steps), best-of-4 (4 chunks per state, 5 candidates). ACT is
+the campaign's (dim 128, ff 512, 2 + 1 layers, chunk 16).
 """
 
 import argparse
@@ -28,6 +30,8 @@ import torch  # noqa: E402
 from lerobot.configs.types import FeatureType, PolicyFeature  # noqa: E402
 from lerobot.policies.act.configuration_act import ACTConfig  # noqa: E402
 from lerobot.policies.act.modeling_act import ACTPolicy  # noqa: E402
+from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig  # noqa: E402
+from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy  # noqa: E402
 from lerobot.policies.factory import make_pre_post_processors  # noqa: E402
 
 from cqnas_lerobot import batch_layout as bl  # noqa: E402
@@ -40,7 +44,11 @@ RECIPE = dict(frame_stack=1, action_sequence=4, hidden_dim=128, feature_dim=64, 
               critic_target_update_freq=100)  # fmt: skip
 ACT = dict(chunk_size=16, n_action_steps=1, temporal_ensemble_coeff=0.01, dim_model=128, dim_feedforward=512,
            n_heads=4, n_encoder_layers=2, n_vae_encoder_layers=2, pretrained_backbone_weights=None)  # fmt: skip
+DIFFUSION = dict(n_obs_steps=1, horizon=16, n_action_steps=4, drop_n_last_frames=1, down_dims=(64, 128, 256),
+                 diffusion_step_embed_dim=64, noise_scheduler_type="DDIM", num_train_timesteps=100,
+                 num_inference_steps=10, pretrained_backbone_weights=None)  # fmt: skip
 ENV_STATE = "observation.environment_state"
+FRAMES = 1024  # stored frames proposed for, in batches of 512
 
 
 def stats() -> dict:
@@ -53,27 +61,35 @@ def stats() -> dict:
     }
 
 
-def write_act(folder: Path) -> Path:
-    cfg = ACTConfig(input_features={bl.OBS_STATE: PolicyFeature(FeatureType.STATE, (STATE_DIM,)),
-                                    ENV_STATE: PolicyFeature(FeatureType.ENV, (STATE_DIM,))},
-                    output_features={bl.ACTION: PolicyFeature(FeatureType.ACTION, (ACTION_DIM,))},
-                    device="cpu", **ACT)  # fmt: skip
-    ACTPolicy(cfg).save_pretrained(folder)
+def write_prior(folder: Path, config_class, policy_class, settings: dict) -> Path:
+    """A BC policy folder (LeRobot's layout: weights, config, processors) reading the state twice, as the
+    campaign's state-only ACT does."""
+    cfg = config_class(input_features={bl.OBS_STATE: PolicyFeature(FeatureType.STATE, (STATE_DIM,)),
+                                       ENV_STATE: PolicyFeature(FeatureType.ENV, (STATE_DIM,))},
+                       output_features={bl.ACTION: PolicyFeature(FeatureType.ACTION, (ACTION_DIM,))},
+                       device="cpu", **settings)  # fmt: skip
+    policy_class(cfg).save_pretrained(folder)
     for processor in make_pre_post_processors(cfg, dataset_stats=stats()):
         processor.save_pretrained(folder)
     return folder
 
 
-VARIANTS = {  # column -> the BC prior's options (None: plain CQN-AS)
+VARIANTS = {  # column -> (the BC prior, its options); None: plain CQN-AS
     "plain CQN-AS K=4": None,
-    "+ ACT prior, 2 candidates": {},
-    "8 candidates (6 perturbed)": {"bc_perturbations": 6},
-    "3 candidates (box 0.2)": {"bc_box_radius": 0.2},
+    "+ ACT prior, 2 candidates": ("act", {}),
+    "8 candidates (6 perturbed)": ("act", {"bc_perturbations": 6}),
+    "3 candidates (box 0.2)": ("act", {"bc_box_radius": 0.2}),
+    "2 candidates + Cal-QL": ("act", {"calql_weight": 1.0}),
+    "Diffusion prior, best-of-4": ("diffusion", {"bc_samples": 4}),
 }
 
 
-def policy(act: Path | None, **options) -> CQNASPolicy:
-    prior = dict(bc_policy_path=str(act), bc_input_aliases=[f"{ENV_STATE}={bl.OBS_STATE}"]) if act else {}
+def policy(prior_dir: Path | None, **options) -> CQNASPolicy:
+    prior = (
+        dict(bc_policy_path=str(prior_dir), bc_input_aliases=[f"{ENV_STATE}={bl.OBS_STATE}"])
+        if prior_dir
+        else {}
+    )
     prior |= options
     cfg = CQNASConfig(device="cpu", input_features={bl.OBS_STATE: PolicyFeature(FeatureType.STATE, (STATE_DIM,))},
                       output_features={bl.ACTION: PolicyFeature(FeatureType.ACTION, (ACTION_DIM,))},
@@ -85,8 +101,12 @@ def batch(p: CQNASPolicy, with_proposal: bool) -> dict:
     t, k = 1 + p.config.horizon, p.config.action_sequence
     out = {bl.OBS_STATE: torch.randn(BATCH, t, STATE_DIM), bl.ACTION: torch.rand(BATCH, k, ACTION_DIM) * 2 - 1,
            bl.REWARD: (torch.rand(BATCH, p.config.horizon) > 0.9).float(), bl.DEMO: torch.arange(BATCH) >= 64}  # fmt: skip
-    if with_proposal:  # cqnas-train's replay: the stored proposal at s' (raw units)
-        out[bl.BC_PROPOSAL] = torch.rand(BATCH, 1, k, ACTION_DIM) * 2 - 1  # [N, samples, K, D]
+    if with_proposal:  # cqnas-train's replay: the stored proposals at s' (raw units)
+        out[bl.BC_PROPOSAL] = (
+            torch.rand(BATCH, p.config.bc_samples, k, ACTION_DIM) * 2 - 1
+        )  # [N, samples, K, D]
+    if p.config.calql_weight > 0:  # the replay's Monte-Carlo return of each sample
+        out[bl.MC_RETURN] = torch.rand(BATCH)
     return out
 
 
@@ -139,9 +159,10 @@ def main(argv=None) -> None:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     with tempfile.TemporaryDirectory() as tmp:
-        act = write_act(Path(tmp) / "act")
-        policies = [policy(None) if o is None else policy(act, **o) for o in VARIANTS.values()]
-        hybrid = policies[1]
+        priors = {"act": write_prior(Path(tmp) / "act", ACTConfig, ACTPolicy, ACT),
+                  "diffusion": write_prior(Path(tmp) / "diffusion", DiffusionConfig, DiffusionPolicy, DIFFUSION)}  # fmt: skip
+        policies = [policy(None) if v is None else policy(priors[v[0]], **v[1]) for v in VARIANTS.values()]
+        hybrid, diffusion = policies[1], policies[-1]
         rows = []
         for name, make, per in (("update (batch 64 + 64)", update_steps, 20),
                                 ("acting step (1 env)", acting_steps, 100)):  # fmt: skip
@@ -154,10 +175,14 @@ def main(argv=None) -> None:
             ms = [float(np.median(col)) for col in zip(*rounds)]
             ratios = [float(np.median([r[i] / r[0] for r in rounds])) for i in range(1, len(steps))]
             rows.append((name, ms, ratios))
-        frames = {bl.OBS_STATE: np.random.default_rng(0).normal(size=(2000, STATE_DIM)).astype(np.float32)}
-        per_frame = seconds(lambda: hybrid.bc.raw_proposals(frames), args.repeats, warmup=1) / 2000 * 1e3
-        raw = {bl.OBS_STATE: torch.randn(1, STATE_DIM)}
-        act_chunk = seconds(lambda: hybrid.bc.prior.propose(raw), args.repeats * 100) * 1e3
+        frames = {bl.OBS_STATE: np.random.default_rng(0).normal(size=(FRAMES, STATE_DIM)).astype(np.float32)}
+        one = {bl.OBS_STATE: frames[bl.OBS_STATE][:1]}
+        per_frame, chunk = {}, {}
+        for name, p, n in (("act", hybrid, 100), ("diffusion", diffusion, 10)):
+            per_frame[name] = (
+                seconds(lambda p=p: p.bc.raw_proposals(frames), args.repeats, warmup=1) / FRAMES * 1e3
+            )
+            chunk[name] = seconds(lambda p=p: p.bc.raw_proposals(one), args.repeats * n) * 1e3
     print(f"BC prior cost: {platform.processor() or platform.machine()}, torch {torch.__version__}, "
           f"{args.threads} thread(s), median of {args.repeats} alternating rounds; ms (ratio to plain)\n")  # fmt: skip
     names = list(VARIANTS)
@@ -166,8 +191,11 @@ def main(argv=None) -> None:
     for name, ms, ratios in rows:
         cells = [f"{ms[0]:.2f}"] + [f"{m:.2f} ({r:.2f}x)" for m, r in zip(ms[1:], ratios, strict=True)]
         print(f"| {name} | {' | '.join(cells)} |")
-    print(f"| ACT's chunk alone, per acting step (1 env) | - | {act_chunk:.2f} | - | - |")
-    print(f"| ACT proposal per stored frame (batches of 512) | - | {per_frame:.3f} | - | - |")
+    blank = ["-"] * (len(names) - 3)
+    for what, unit, fmt in (("chunks alone (all its samples), per acting step (1 env)", chunk, ".2f"),
+                            ("proposal per stored frame (batches of 512)", per_frame, ".3f")):  # fmt: skip
+        cells = ["-", format(unit["act"], fmt), *blank, format(unit["diffusion"], fmt)]
+        print(f"| the prior's {what} | {' | '.join(cells)} |")
 
 
 if __name__ == "__main__":

@@ -183,12 +183,7 @@ def probe_episode(
     q_greedy = res["q_greedy"][:, -1].mean(-1).astype(np.float64)
     mismatch = res["greedy_idx"][:, 0] != res["demo_idx"][:, 0]  # [T, K, D]
     tied = res["coarse_spread"] < TIE_TOL
-    rewards = data.rewards[start : start + length].astype(np.float64)
-    mc = np.zeros(length)
-    acc = 0.0
-    for t in range(length - 1, -1, -1):
-        acc = rewards[t] + cfg.gamma * acc
-        mc[t] = acc
+    mc = buffer.returns_to_go(cfg.gamma)[start : start + length].astype(np.float64)
     return CriticProbe(
         episode=int(episode),
         q_demo=q_demo_levels[:, -1],

@@ -50,7 +50,7 @@ def test_shapes_padding_and_return_to_go(policy_dir):
     # discounted return-to-go of this episode's rewards only
     gamma, r = policy.config.gamma, rewards[7:]
     expected = [sum(gamma**i * r[t + i] for i in range(t_len - t)) for t in range(t_len)]
-    np.testing.assert_allclose(probe.mc_return, expected, rtol=1e-12)
+    np.testing.assert_allclose(probe.mc_return, expected, rtol=1e-6)  # the replay's float32 returns
     assert probe.summary()["frames"] == t_len and probe.episode == 11
     # the gap at later sequence steps counts only the steps where the demonstration still has one
     for j in range(1, k):
