@@ -249,7 +249,9 @@ def cost(cells) -> list[str]:
             "[bc_prior_notes.md](bc_prior_notes.md) and [bench/README.md](../../bench/README.md).", ""]  # fmt: skip
 
 
-PILOT = Path("proposals_pilot/noisy/runs/state")  # under results/campaign/: issue 41's pilot, pick-place-v3
+PILOT = Path(
+    "proposals/noisy/runs/state"
+)  # under results/campaign/: issue 41's pilot (pick-place-v3) and beyond
 PILOT_METHODS = {
     "cqnas_k4_act_prior_pref_perturb6": "+ 6 perturbed chunks (std 0.1)",
     "cqnas_k4_act_prior_pref_bconly2000": "ACT alone for the first 2000 env steps",
@@ -309,10 +311,11 @@ def pilot(results: Path) -> list[str]:
              "The same recipe and budget as above, on the cell where the online phase added nothing; every hybrid "
              "of a seed starts from the same ACT (its folder and per-episode outcomes in the record), so "
              "'hybrid - ACT' is paired by start state. Records: "
-             f"[{PILOT}](proposals_pilot/noisy/runs/state/); command: `experiments/main_comparison.py --seeds 0,1 "
+             f"[{PILOT}](proposals/noisy/runs/state/); command: `experiments/main_comparison.py --seeds 0,1 "
              "--tasks pick-place-v3 --pixel_tasks none --noise noisy --methods <method> --offline_steps 300 "
              "--online_steps 10000 --eval_freq 1000 --eval_episodes 20 --records "
-             "results/campaign/proposals_pilot/noisy --eval_modes` with the `--set` flags above.", "",
+             "results/campaign/proposals/noisy --out outputs/experiments/proposals/noisy --eval_modes` with the `--set` flags "
+             "above.", "",
              "| run | seed | its ACT | after the offline phase | at 1k | lowest online evaluation | at the end | "
              "online gain | hybrid - its ACT | BC's sequence taken, online mean: acting / target | critic wall-clock |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip

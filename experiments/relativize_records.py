@@ -6,7 +6,7 @@
 Records written since experiments/common/files.py's write_record hold relative paths already; older ones
 hold the absolute paths of the checkout that ran them (several checkouts, several machines). A checkout's root
 is read from the paths themselves: the absolute prefix before its `outputs/`, `policies/` or `datasets_cfg/`
-folder. Modules that moved are named where they are now (MOVED: a record's command runs from a clone). Only
+folder. Modules and folders that moved are named where they are now (MOVED: a record's command runs from a clone). Only
 strings change (`<root>/outputs/x` -> `outputs/x`, `PYTHONPATH=<root>` -> `PYTHONPATH=.`, a moved module's
 path); every number stays as it is, and a file is rewritten in the same layout (json indent 2).
 """
@@ -27,6 +27,9 @@ MOVED = {  # the ACT baseline's LeRobot plugins, as module paths and as folders
     "experiments/lerobot_plugin": "experiments/baselines/act_state_env",
     "experiments.lerobot_memory_columns": "experiments.baselines.memory_columns",
     "experiments/lerobot_memory_columns": "experiments/baselines/memory_columns",
+    # the online-phase candidates: the pilot's folder also holds the chosen candidate's five seeds
+    "results/campaign/proposals_pilot/": "results/campaign/proposals/",
+    "outputs/experiments/proposals_pilot/": "outputs/experiments/proposals/",
 }
 _ROOT_OF = re.compile(r"(?<![\w./-])(/[^\s\"'=:;,]+?)/(?:outputs|policies|datasets_cfg)(?=/|[\s\"']|$)")
 ABSOLUTE = re.compile(r"(?<![\w./-])/(?:work|home|tmp|root|mnt|scratch|data|Users)/")
