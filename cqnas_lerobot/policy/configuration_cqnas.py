@@ -59,9 +59,10 @@ class CQNASConfig(PreTrainedConfig):
         use_margin_loss, use_dominance_loss: Switch the two demo losses (dominance needs C51).
         calql_weight: Cal-QL's calibrated push-down (0 = off): on demo samples, the weight of the hinge
             max(0, Q_best - G), Q_best the value of the critic's best bin at each level (given the demo's
-            coarser bins; level 1 is the critic's own argmax) and G the demo's Monte-Carlo return from t
-            (`mc_return`). The critic's own choice is then not valued above what the demos achieved, so early
-            online it does not override the BC prior on states it has not seen yet (the max-over-bins bias).
+            coarser bins; at the coarsest level the critic's own argmax) and G the demo's Monte-Carlo return
+            from t (`mc_return`): the critic's own choice is not valued above what the demos achieved. On the
+            campaign's state recipe the critic stays below the demos' returns and it never binds
+            (results/campaign/bc_prior_notes.md).
         critic: "action_sequence" (CQN-AS) or "cqn" (the CQN baseline; needs action_sequence=1).
         critic_target_tau: Polyak rate of the target critic, applied in `update()` every
             `critic_target_update_freq` optimizer steps (tau 1 with freq 100: the paper's state recipe's
