@@ -26,7 +26,10 @@ METHODS = {  # method -> short name in the tables
     "cqnas_k4_act_prior": "IBRL's argmax",
     "cqnas_k4_act_prior_pref": "preference 0.01 (the demo margin)",
     "cqnas_k4_act_prior_pref_acting": "preference 0.01, acting only (no bootstrap proposal)",
+    "cqnas_k4_act_prior_pref_noise_executed": "preference 0.01, noise on the executed action",
 }
+# the pilot's choice (the highest hybrid - its ACT at no extra cost), run at five seeds under campaign/proposals/
+CHOSEN = "cqnas_k4_act_prior_pref_noise_executed"
 CELLS = [
     ("noisy", "push-v3"),
     ("noisy", "pick-place-v3"),
@@ -249,9 +252,8 @@ def cost(cells) -> list[str]:
             "[bc_prior_notes.md](bc_prior_notes.md) and [bench/README.md](../../bench/README.md).", ""]  # fmt: skip
 
 
-PILOT = Path(
-    "proposals/noisy/runs/state"
-)  # under results/campaign/: issue 41's pilot (pick-place-v3) and beyond
+PILOT = Path("proposals/noisy/runs/state")  # under results/campaign/: issue 41's pilot (pick-place-v3)
+PILOT_SEEDS = (0, 1)
 PILOT_METHODS = {
     "cqnas_k4_act_prior_pref_perturb6": "+ 6 perturbed chunks (std 0.1)",
     "cqnas_k4_act_prior_pref_bconly2000": "ACT alone for the first 2000 env steps",
@@ -302,7 +304,7 @@ def pilot(results: Path) -> list[str]:
     """Issue 41's pilot: several candidates per state, a BC-only warm-up, a calibrated critic and the noise's
     placement, against each seed's own ACT."""
     root = results / "campaign" / PILOT
-    records = [r for _, r in read_records(root, "*/pick-place-v3/seed*.json")]
+    records = [r for _, r in read_records(root, "*/pick-place-v3/seed*.json") if r["seed"] in PILOT_SEEDS]
     if not any(r["method"] in PILOT_METHODS for r in records):
         return []
     lines = ["## Candidates for the online phase: the pilot (pick-place-v3, noisy)", "",
@@ -352,6 +354,18 @@ def pilot(results: Path) -> list[str]:
             "two seeds and do not cover seed-to-seed variation.", ""]  # fmt: skip
 
 
+def chosen_at_five_seeds(results: Path) -> list[str]:
+    """The pilot's choice on each cell where it has more seeds than the pilot's, against its own ACTs."""
+    lines = []
+    for (noise, task), records in load(results / "campaign" / "proposals").items():
+        records = [r for r in records if r["method"] in (CHOSEN, "act")]
+        if len(_runs(records, CHOSEN)) <= len(PILOT_SEEDS):
+            continue
+        lines += [f"## The pilot's choice at more seeds: {task}, {noise} demos", "", *run_table(records),
+                  *method_summary(records, CHOSEN), "", *early_online(records)]  # fmt: skip
+    return lines
+
+
 def report(results: Path) -> list[str]:
     cells = load(results / "campaign")
     any_run = next(r for records in cells.values() for r in records if r["method"] in METHODS)
@@ -391,7 +405,7 @@ def report(results: Path) -> list[str]:
             if _runs(records, method):
                 lines += method_summary(records, method)
         lines += ["", *early_online(records), *acting_only(records)]
-    lines += pilot(results)
+    lines += pilot(results) + chosen_at_five_seeds(results)
     lines += ["## The ACTs the hybrids started from", "", *act_retrained(cells), *cost(cells)]
     lines += ["Not in the records (measured on one checkpoint, or by the speed benchmark): why IBRL's plain argmax "
               "rarely takes ACT's sequence, and the cost per update and per acting step: "
