@@ -29,8 +29,9 @@ BEFORE = {
 }
 
 
-def missing(record: dict) -> list[str]:
-    policy = (record.get("config") or {}).get("policy")
+def missing(record) -> list[str]:
+    """The BEFORE settings a record (any JSON under results/) lacks."""
+    policy = (record.get("config") or {}).get("policy") if isinstance(record, dict) else None
     if not isinstance(policy, dict):
         return []
     return [name for name, (_, _, applies) in BEFORE.items() if name not in policy and applies(policy)]
@@ -39,7 +40,7 @@ def missing(record: dict) -> list[str]:
 def rewrite(path: Path) -> bool:
     text = path.read_text()
     record = json.loads(text)
-    names = missing(record) if isinstance(record, dict) else []
+    names = missing(record)
     if not names:
         return False
     policy = record["config"]["policy"]
@@ -62,7 +63,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     files = sorted(args.results.rglob("*.json"))
     if args.check:
-        lacking = [f for f in files if isinstance(r := json.loads(f.read_text()), dict) and missing(r)]
+        lacking = [f for f in files if missing(json.loads(f.read_text()))]
         print("\n".join(str(f) for f in lacking))
         return 1 if lacking else 0
     changed = [f for f in files if rewrite(f)]

@@ -9,7 +9,7 @@ import re
 import numpy as np
 import pytest
 
-from experiments import bc_prior_report, campaign, reviewers_questions
+from experiments import bc_prior_report, campaign, record_defaults, reviewers_questions
 from experiments.common import ROOT
 from experiments.common.files import relative_paths, resolve
 from experiments.common.stats import (
@@ -18,6 +18,7 @@ from experiments.common.stats import (
     iqm_interval,
     paired_difference_interval,
 )
+from experiments.record_defaults import missing
 from experiments.relativize_records import record_files
 
 RESULTS = ROOT / "results"
@@ -44,6 +45,28 @@ def test_no_record_under_results_holds_an_absolute_path():
     assert not offending, (
         f"{len(offending)} records hold absolute paths (experiments/relativize_records.py): {offending}"
     )
+
+
+def test_every_hybrid_record_names_where_its_exploration_noise_went(tmp_path):
+    """A record reruns from a clone after a default changed: each hybrid's config and command name the noise
+    placement it ran with; an older record is given it by experiments/record_defaults.py, nothing else changes."""
+    lacking = [str(p.relative_to(ROOT)) for p in record_files(RESULTS) if missing(json.loads(p.read_text()))]
+    assert not lacking, (
+        f"{len(lacking)} records lack a setting (experiments/record_defaults.py): {lacking[:5]}"
+    )
+    old = {"config": {"policy": {"exploration_std": 0.01, "execution": "temporal_ensemble", "bc_policy_path": "a"}},
+           "command": "cqnas-train --policy.bc_policy_path=a", "final_success": 0.5}  # fmt: skip
+    (tmp_path / "r.json").write_text(json.dumps(old))
+    assert record_defaults.rewrite(tmp_path / "r.json") and not record_defaults.rewrite(tmp_path / "r.json")
+    new = json.loads((tmp_path / "r.json").read_text())
+    assert list(new["config"]["policy"]) == [
+        "exploration_std",
+        "exploration_noise",
+        "execution",
+        "bc_policy_path",
+    ]
+    assert new["config"]["policy"]["exploration_noise"] == "critic_sequence" and new["final_success"] == 0.5
+    assert new["command"].endswith(" --policy.exploration_noise=critic_sequence")
 
 
 def test_paths_under_the_root_become_relative_and_others_stay():
