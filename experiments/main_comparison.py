@@ -28,7 +28,7 @@ OFFLINE_STEPS = 300  # gradient updates on the demos
 ONLINE_STEPS = 1500  # env steps, one update each
 EVAL_EPISODES = 10
 DATASET_EPISODES = 20
-# The campaign's hybrids and the pilot's arms explore IBRL's way: noise on the critic's own sequence only
+# The campaign's hybrids and the pilot's other arms explore IBRL's way: noise on the critic's own sequence only
 IBRL_NOISE = {"policy.exploration_noise": "critic_sequence"}
 METHODS = [
     Method("cqnas_k16", "CQN-AS K=16", overrides={"policy.action_sequence": 16}),
