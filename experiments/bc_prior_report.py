@@ -309,7 +309,8 @@ def pilot(results: Path) -> list[str]:
         return []
     lines = ["## Candidates for the online phase: the pilot (pick-place-v3, noisy)", "",
              "Several candidates per state, a BC-only warm-up, Cal-QL's calibrated critic and where the exploration "
-             "noise goes, each on its own beside the control.", "",
+             "noise goes, each on its own beside the control (Cal-QL's arm never bound, ran bit-identical to the "
+             "control and was stopped: [bc_prior_notes.md](bc_prior_notes.md)).", "",
              "The same recipe and budget as above, on the cell where the online phase added nothing; every hybrid "
              "of a seed starts from the same ACT (its folder and per-episode outcomes in the record), so "
              "'hybrid - ACT' is paired by start state. Records: "
