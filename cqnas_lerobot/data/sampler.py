@@ -33,6 +33,7 @@ from collections.abc import Mapping
 
 import numpy as np
 import torch
+from scipy.signal import lfilter
 
 from cqnas_lerobot.batch_layout import (
     ACTION,
@@ -220,10 +221,9 @@ class EpisodeBuffer:
             for e in range(int(self._frame_episode[done]), self.num_episodes):
                 start, length = self._ep_start[e], self._ep_length[e]
                 out = np.zeros(length + self._ep_final[e], np.float32)
-                running = 0.0
-                for i in range(length - 1, -1, -1):  # backwards: G_t = r_t + gamma G_{t+1}
-                    running = float(self._rewards[start + i]) + gamma * running
-                    out[i] = running
+                # G_t = r_t + gamma G_{t+1}, run backwards as a linear filter (no Python loop over frames)
+                backwards = self._rewards[start : start + length][::-1]
+                out[:length] = lfilter([1.0], [1.0, -gamma], backwards)[::-1]
                 parts.append(out)
             self._returns = np.concatenate(parts)
         return self._returns[: self._n]
