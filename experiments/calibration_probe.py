@@ -5,7 +5,7 @@ demo's Monte-Carlo return from that frame (the discounted return to the episode'
 where it lies above, and the mean and 90th percentile of the excess. Cal-QL's calibration (policy.calql_weight)
 acts only where the excess is positive.
 
-    .venv/bin/python experiments/calibration_probe.py outputs/experiments/proposals_pilot/noisy/runs/state/cqnas_k4_act_prior_pref/pick-place-v3/seed0
+    .venv/bin/python experiments/calibration_probe.py outputs/experiments/proposals/noisy/runs/state/cqnas_k4_act_prior_pref/pick-place-v3/seed0
 """
 
 from __future__ import annotations

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 from experiments.common.spec import ROOT
+from experiments.relativize_records import record_files
 
 # policy field -> (the value the earlier code behaved as, the field it follows in the config, which records)
 BEFORE = {
@@ -61,7 +62,7 @@ def main(argv=None) -> int:
     parser.add_argument("--results", type=Path, default=ROOT / "results")
     parser.add_argument("--check", action="store_true", help="only list the records lacking a setting")
     args = parser.parse_args(argv)
-    files = sorted(args.results.rglob("*.json"))
+    files = record_files(args.results)
     if args.check:
         lacking = [f for f in files if missing(json.loads(f.read_text()))]
         print("\n".join(str(f) for f in lacking))
