@@ -82,6 +82,8 @@ VARIANTS = {  # column -> (the BC prior, its options); None: plain CQN-AS
     "2 candidates + Cal-QL": ("act", {"calql_weight": 1.0}),
     "Diffusion prior, best-of-4": ("diffusion", {"bc_samples": 4}),
 }
+# the column whose policy times its prior alone (its chunks per acting step, its proposals per stored frame)
+PRIOR_COLUMN = {"act": "+ ACT prior, 2 candidates", "diffusion": "Diffusion prior, best-of-4"}
 
 
 def policy(prior_dir: Path | None, **options) -> CQNASPolicy:
@@ -162,7 +164,7 @@ def main(argv=None) -> None:
         priors = {"act": write_prior(Path(tmp) / "act", ACTConfig, ACTPolicy, ACT),
                   "diffusion": write_prior(Path(tmp) / "diffusion", DiffusionConfig, DiffusionPolicy, DIFFUSION)}  # fmt: skip
         policies = [policy(None) if v is None else policy(priors[v[0]], **v[1]) for v in VARIANTS.values()]
-        hybrid, diffusion = policies[1], policies[-1]
+
         rows = []
         for name, make, per in (("update (batch 64 + 64)", update_steps, 20),
                                 ("acting step (1 env)", acting_steps, 100)):  # fmt: skip
@@ -178,7 +180,8 @@ def main(argv=None) -> None:
         frames = {bl.OBS_STATE: np.random.default_rng(0).normal(size=(FRAMES, STATE_DIM)).astype(np.float32)}
         one = {bl.OBS_STATE: frames[bl.OBS_STATE][:1]}
         per_frame, chunk = {}, {}
-        for name, p, n in (("act", hybrid, 100), ("diffusion", diffusion, 10)):
+        for name, n in (("act", 100), ("diffusion", 10)):  # calls per timing: a Diffusion chunk is ~70x ACT's
+            p = policies[list(VARIANTS).index(PRIOR_COLUMN[name])]
             per_frame[name] = (
                 seconds(lambda p=p: p.bc.raw_proposals(frames), args.repeats, warmup=1) / FRAMES * 1e3
             )
@@ -191,10 +194,10 @@ def main(argv=None) -> None:
     for name, ms, ratios in rows:
         cells = [f"{ms[0]:.2f}"] + [f"{m:.2f} ({r:.2f}x)" for m, r in zip(ms[1:], ratios, strict=True)]
         print(f"| {name} | {' | '.join(cells)} |")
-    blank = ["-"] * (len(names) - 3)
+    prior_of = {column: name for name, column in PRIOR_COLUMN.items()}
     for what, unit, fmt in (("chunks alone (all its samples), per acting step (1 env)", chunk, ".2f"),
                             ("proposal per stored frame (batches of 512)", per_frame, ".3f")):  # fmt: skip
-        cells = ["-", format(unit["act"], fmt), *blank, format(unit["diffusion"], fmt)]
+        cells = [format(unit[prior_of[c]], fmt) if c in prior_of else "-" for c in names]
         print(f"| the prior's {what} | {' | '.join(cells)} |")
 
 
