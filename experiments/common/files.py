@@ -12,12 +12,7 @@ from experiments.common.spec import ROOT
 
 
 def write_json(path: Path, data) -> None:
-    """Atomic: write path.tmp, then os.replace."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=str))
-    os.replace(tmp, path)
+    write_text(path, json.dumps(data, indent=2, default=str))
 
 
 def write_record(path: Path, record) -> None:
@@ -26,9 +21,11 @@ def write_record(path: Path, record) -> None:
 
 
 def write_text(path: Path, text: str) -> None:
+    """Atomic: write a temporary file, then os.replace. The temporary name carries the process id: parallel
+    launches of one experiment write its summary.md and results.json at the same moment."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
 
