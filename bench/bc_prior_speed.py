@@ -10,9 +10,10 @@ proposes and every candidate is scored (and ACT's chunk alone, the part of it th
 stored frames (once per demo frame at load, once per online frame when its episode is stored). Columns: the
 hybrid with 2 candidates (the critic's greedy sequence and ACT's chunk), with 8 (+ 6 perturbed copies of the
 chunk) and with 3 (+ the critic's search in a box around the chunk: one more greedy search); Cal-QL's
-calibration on the 2-candidate hybrid; and a stochastic prior, LeRobot's Diffusion Policy with a CPU-sized UNet
-(down dims 64 / 128 / 256, horizon 16, 10 DDIM steps), best-of-4 (4 chunks per state, 5 candidates). ACT is
-the campaign's (dim 128, ff 512, 2 + 1 layers, chunk 16).
+calibration on the 2-candidate hybrid; the 2-candidate hybrid choosing by the minimum of 2 critics' scores
+(IBRL's ensemble minimum: one more critic to update and to score with); and a stochastic prior, LeRobot's
+Diffusion Policy with a CPU-sized UNet (down dims 64 / 128 / 256, horizon 16, 10 DDIM steps), best-of-4
+(4 chunks per state, 5 candidates). ACT is the campaign's (dim 128, ff 512, 2 + 1 layers, chunk 16).
 """
 
 import argparse
@@ -80,6 +81,7 @@ VARIANTS = {  # column -> (the BC prior, its options); None: plain CQN-AS
     "8 candidates (6 perturbed)": ("act", {"bc_perturbations": 6}),
     "3 candidates (box 0.2)": ("act", {"bc_box_radius": 0.2}),
     "2 candidates + Cal-QL": ("act", {"calql_weight": 1.0}),
+    "2 candidates, min of 2 critics": ("act", {"choice_critics": 2}),
     "Diffusion prior, best-of-4": ("diffusion", {"bc_samples": 4}),
 }
 # the column whose policy times its prior alone (its chunks per acting step, its proposals per stored frame)

@@ -260,6 +260,7 @@ PILOT_METHODS = {
     "cqnas_k4_act_prior_pref_box0.2": "+ the critic's search within +-0.2 of the chunk",
     "cqnas_k4_act_prior_pref_calql": "+ Cal-QL's calibrated push-down (weight 1)",
     "cqnas_k4_act_prior_pref_noise_executed": "exploration noise on the executed action (ACT's chunk too)",
+    "cqnas_k4_act_prior_pref_noise_executed_min2": "the noise on the executed action + the minimum of 2 critics",
     "cqnas_k4_act_prior_pref": "preference 0.01 alone (the control)",
 }
 

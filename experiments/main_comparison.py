@@ -111,6 +111,17 @@ METHODS = [
             "policy.exploration_noise": "executed",
         },
     ),
+    Method(  # IBRL's ensemble minimum on the chosen arm: the lower of two critics' scores picks the candidate
+        "cqnas_k4_act_prior_pref_noise_executed_min2",
+        "CQN-AS K=4 + ACT prior, preference 0.01, noise on the executed action, minimum of 2 critics' scores",
+        kind="act_prior",
+        overrides={
+            "policy.action_sequence": 4,
+            "policy.bc_preference": 0.01,
+            "policy.exploration_noise": "executed",
+            "policy.choice_critics": 2,
+        },
+    ),
     Method(
         "cqnas_k4_act_prior_pref_acting",
         "CQN-AS K=4 + ACT prior, preference 0.01, acting only (no bootstrap proposal)",

@@ -103,6 +103,12 @@ class CQNASConfig(PreTrainedConfig):
         bc_box_radius: > 0: one more candidate, the critic's own coarse-to-fine search restricted at every
             level to the bins that meet the box [p - r, p + r] around the BC chunk p (a residual in the critic's
             action space). Every candidate is scored by the same critic call, when acting and in the target.
+        choice_critics: Critics whose minimum score chooses among the candidates (IBRL's ensemble minimum):
+            1 is the critic alone; E > 1 adds E - 1 critics (each initialised on its own, with its own target),
+            trained by the same TD target and demo losses. Where the critic has seen little, independently
+            initialised critics disagree and the minimum stays low, so an unseen sequence does not outscore the
+            BC chunk by the max-over-bins bias alone. The coarse-to-fine search and the bootstrapped value stay
+            the first critic's. Each extra critic costs about one more critic update.
         action_margin: Widens the action min/max stats by this fraction of the range on each side before
             MIN_MAX scaling to [-1, 1] (0 default, 0.2 RLBench).
         demo_from_episode_success, demo_success_key: Legacy, ignored (kept so that config.json files written
@@ -178,6 +184,7 @@ class CQNASConfig(PreTrainedConfig):
     bc_perturbations: int = 0
     bc_perturbation_std: float = 0.1
     bc_box_radius: float = 0.0
+    choice_critics: int = 1
 
     action_margin: float = 0.0
     demo_from_episode_success: bool = True
@@ -259,6 +266,13 @@ class CQNASConfig(PreTrainedConfig):
                 raise ValueError(f"`{name}` must be >= 0, got {getattr(self, name)}.")
         if not self.bc_samples >= 1:
             raise ValueError(f"`bc_samples` must be >= 1, got {self.bc_samples}.")
+        if not self.choice_critics >= 1:
+            raise ValueError(f"`choice_critics` must be >= 1, got {self.choice_critics}.")
+        if self.choice_critics > 1 and not self.bc_policy_path:
+            raise ValueError(
+                f"`choice_critics={self.choice_critics}` scores the choice among a BC prior's candidates: set "
+                "--policy.bc_policy_path, or leave choice_critics=1"
+            )
         if self.bc_input_aliases:
             from cqnas_lerobot.policy.bc_prior import parse_aliases
 

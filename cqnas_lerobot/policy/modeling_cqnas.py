@@ -25,7 +25,13 @@ from cqnas_lerobot.policy.folder_files import check_policy_folder
 from cqnas_lerobot.policy.networks import ConvEncoder, Critic, random_shift
 from cqnas_lerobot.policy.open_loop import OpenLoopExecutor
 from cqnas_lerobot.policy.processor_cqnas import widen_action_stats
-from cqnas_lerobot.policy.sequence_value import choose, gather_bins, score_candidates, sequence_score
+from cqnas_lerobot.policy.sequence_value import (
+    choose,
+    gather_bins,
+    lowest_scores,
+    score_candidates,
+    sequence_score,
+)
 from cqnas_lerobot.policy.temporal_ensemble import TemporalEnsembler
 
 ACTING_STATE = ("_history", "_new_episode", "_open_loop", "_ensembler")
@@ -49,10 +55,14 @@ class CQNASPolicy(PreTrainedPolicy):
         img_dim = sum(e.out_dim for e in self.encoders.values())
         state_dim = s * sum(config.input_features[k].shape[0] for k in self.state_keys)
         self.atoms = c.atoms if c.use_distributional else 1
-        self.critic = Critic(img_dim, state_dim, self.action_dim, c.action_sequence, c.levels, c.bins,
-                             self.atoms, c.feature_dim, c.hidden_dim, c.use_dueling, c.image_mlp_layers,
-                             gru=c.critic == "action_sequence")  # fmt: skip
+        make_critic = lambda: Critic(img_dim, state_dim, self.action_dim, c.action_sequence, c.levels,  # noqa: E731
+                                     c.bins, self.atoms, c.feature_dim, c.hidden_dim, c.use_dueling,
+                                     c.image_mlp_layers, gru=c.critic == "action_sequence")  # fmt: skip
+        self.critic = make_critic()
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        # IBRL's ensemble minimum: further critics that only lower the scores of the choice among candidates
+        self.choice_critics = torch.nn.ModuleList([make_critic() for _ in range(c.choice_critics - 1)])
+        self.choice_critics_target = copy.deepcopy(self.choice_critics).requires_grad_(False)
         # Optimizer steps seen by update(): saved with the weights, so lerobot-train --resume goes on with
         # the target-update schedule (hard copies every N updates) where the checkpoint left it.
         self.register_buffer("update_count", torch.zeros((), dtype=torch.long))
@@ -117,7 +127,8 @@ class CQNASPolicy(PreTrainedPolicy):
 
     # ----------------------------------------------------------------------------------------------- API
     def get_optim_params(self) -> list:
-        return [p for n, p in self.named_parameters() if not n.startswith("critic_target.")]
+        targets = ("critic_target.", "choice_critics_target.")
+        return [p for n, p in self.named_parameters() if not n.startswith(targets)]
 
     def exploration(self, enabled: bool = True) -> "CQNASPolicy":
         """Switch Gaussian exploration noise (std `exploration_std`, placed by `exploration_noise`). Off by default."""
@@ -150,7 +161,7 @@ class CQNASPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def update(self) -> None:
-        """Polyak update of the target critic every `critic_target_update_freq` optimizer steps;
+        """Polyak update of the target critics every `critic_target_update_freq` optimizer steps;
         lerobot-train calls it after every optimizer step."""
         self.update_count += 1
         # its host copy: reading the buffer (on the device) every update would sync with it
@@ -159,8 +170,8 @@ class CQNASPolicy(PreTrainedPolicy):
         )
         if self._host_update_count % self.config.critic_target_update_freq:
             return
-        online = [p.data for p in self.critic.parameters()]
-        target = [p.data for p in self.critic_target.parameters()]
+        online = [p.data for m in (self.critic, self.choice_critics) for p in m.parameters()]
+        target = [p.data for m in (self.critic_target, self.choice_critics_target) for p in m.parameters()]
         torch._foreach_lerp_(target, online, self.config.critic_target_tau)
 
     # ------------------------------------------------------------------------------------------- training
@@ -195,6 +206,9 @@ class CQNASPolicy(PreTrainedPolicy):
                 )
                 t_logits, bc_taken = self.bootstrap_logits(next_img, next_state, batch.get(bl.BC_PROPOSAL))
             logits = self.critic(self.critic.embed(img, state), prev, self.level_ids).float()
+            member_logits = [
+                m(m.embed(img, state), prev, self.level_ids).float() for m in self.choice_critics
+            ]
 
         # Episode ends: terminal -> no bootstrap; time limit -> bootstrap from o_{t+m} (batch_layout).
         with torch.no_grad():
@@ -212,6 +226,25 @@ class CQNASPolicy(PreTrainedPolicy):
             else:
                 target = r + g * t_logits[..., 0]
 
+        td_weight = weight * has_target.view(-1, 1, 1, 1)
+        loss, terms, chosen = self.critic_objective(logits, idx, target, td_weight, weight, demo, batch)
+        for member in member_logits:  # the choice critics learn from the same target and demo losses
+            loss = loss + self.critic_objective(member, idx, target, td_weight, weight, demo, batch)[0]
+        info = {"td_loss": terms.pop("td_loss"), "demo_fraction": demo.mean()}
+        if bc_taken is not None:
+            info["bc_share_target"] = bc_taken.float().mean()
+        info.update(terms)
+        with torch.no_grad():
+            q_chosen = c51.expected_q(chosen, self.support) if cfg.use_distributional else chosen[..., 0]
+        info.update(q_mean=q_chosen.mean(), return_mean=returns.mean())
+        return loss, info
+
+    def critic_objective(self, logits: Tensor, idx: Tensor, target: Tensor, td_weight: Tensor, weight: Tensor,
+                         demo: Tensor, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor], Tensor]:  # fmt: skip
+        """One critic's loss from its outputs `logits` [N, L, K, D, B, A] at the taken bins `idx` [N, L, K, D]:
+        TD towards `target` (weighted by `td_weight`), and on demo samples the margin, dominance and Cal-QL
+        terms (weighted by `weight`, the valid entries). (loss, its terms detached, the taken bins' outputs)."""
+        cfg = self.config
         chosen = gather_bins(logits, idx)  # [N, L, K, D, A]
         if cfg.use_distributional:
             td = losses.td_cross_entropy(chosen, target)
@@ -219,32 +252,26 @@ class CQNASPolicy(PreTrainedPolicy):
         else:
             td = 0.5 * (chosen[..., 0] - target) ** 2
             q = logits[..., 0]
-        critic_loss = losses.masked_mean(td, weight * has_target.view(-1, 1, 1, 1))
-
-        info = {"td_loss": critic_loss.detach(), "demo_fraction": demo.mean()}
-        if bc_taken is not None:
-            info["bc_share_target"] = bc_taken.float().mean()
+        critic_loss = losses.masked_mean(td, td_weight)
+        terms = {"td_loss": critic_loss.detach()}
         loss = cfg.critic_lambda * critic_loss
         per_sample = weight.sum((1, 2, 3)).clamp(min=1.0)  # valid (level, step, dim) entries per sample
         if cfg.use_margin_loss:
             margin = (losses.margin_loss(q, idx, cfg.bc_margin) * weight).sum((1, 2, 3)) / per_sample
             margin = losses.masked_mean(margin, demo)
             loss = loss + cfg.bc_lambda * margin
-            info["margin_loss"] = margin.detach()
+            terms["margin_loss"] = margin.detach()
         if cfg.use_dominance_loss:
             dominance = (losses.dominance_loss(logits, idx) * weight).sum((1, 2, 3)) / per_sample
             dominance = losses.masked_mean(dominance, demo)
             loss = loss + cfg.bc_lambda * dominance
-            info["dominance_loss"] = dominance.detach()
+            terms["dominance_loss"] = dominance.detach()
         if cfg.calql_weight > 0:  # Cal-QL: the best bin's value not above the demo's Monte-Carlo return
             over = losses.calibration_excess(q, batch[bl.MC_RETURN].float())
             calibration = losses.masked_mean((over * weight).sum((1, 2, 3)) / per_sample, demo)
             loss = loss + cfg.calql_weight * calibration
-            info["calibration_loss"] = calibration.detach()
-        with torch.no_grad():
-            q_chosen = c51.expected_q(chosen, self.support) if cfg.use_distributional else chosen[..., 0]
-        info.update(q_mean=q_chosen.mean(), return_mean=returns.mean())
-        return loss, info
+            terms["calibration_loss"] = calibration.detach()
+        return loss, terms, chosen
 
     def bootstrap_logits(self, next_img, next_state, proposal: Tensor | None) -> tuple[Tensor, Tensor | None]:
         """The target critic's outputs [N, L, K, D, A] at the sequence bootstrapped from s': the online
@@ -262,10 +289,12 @@ class CQNASPolicy(PreTrainedPolicy):
         offered = self.bc_candidates(self.critic, online_hws, proposal)
         logits, scores = score_candidates(self.critic_target, hws, offered, self.level_ids, cfg.bins, self.support,
                                           cfg.use_distributional)  # fmt: skip
-        own = sequence_score(greedy, self.support, cfg.use_distributional)
-        pick = choose(
-            torch.cat([own[:, None], scores], 1), cfg.bc_selection, cfg.bc_softmax_beta, cfg.bc_preference
-        )
+        scores = torch.cat([sequence_score(greedy, self.support, cfg.use_distributional)[:, None], scores], 1)
+        if len(self.choice_critics_target):
+            every_sequence = torch.cat([codec.decode(next_idx.movedim(1, 0), cfg.bins)[:, None], offered], 1)
+            scores = lowest_scores(self.choice_critics_target, next_img, next_state, every_sequence, scores,
+                                   self.level_ids, cfg.bins, self.support, cfg.use_distributional)  # fmt: skip
+        pick = choose(scores, cfg.bc_selection, cfg.bc_softmax_beta, cfg.bc_preference)
         every = torch.cat([greedy[None], logits])  # [1 + C, N, L, K, D, A]
         return every[pick, torch.arange(len(pick), device=pick.device)], pick > 0
 
@@ -310,7 +339,9 @@ class CQNASPolicy(PreTrainedPolicy):
         by the acting critic's score; the first BC proposal while the critic may not override it yet (a BC-only
         warm-up)."""
         cfg = self.config
-        critic = self.critic_target if cfg.acting_critic == "target" else self.critic
+        target = cfg.acting_critic == "target"
+        critic = self.critic_target if target else self.critic
+        choice_critics = self.choice_critics_target if target else self.choice_critics
         with self._autocast():
             img, state = self.observation_features(stacked, slice(0, cfg.frame_stack), augment=False)
             hws = critic.embed(img, state)
@@ -328,6 +359,8 @@ class CQNASPolicy(PreTrainedPolicy):
             )  # [B, 1 + C, K, D]
             _, scores = score_candidates(critic, hws, every, self.level_ids, cfg.bins, self.support,
                                          cfg.use_distributional)  # fmt: skip
+            scores = lowest_scores(choice_critics, img, state, every, scores, self.level_ids, cfg.bins,
+                                   self.support, cfg.use_distributional)  # fmt: skip
         pick = choose(scores, cfg.bc_selection, cfg.bc_softmax_beta, cfg.bc_preference)
         self.bc.count("explore" if explore else "greedy", pick > 0)
         return every[torch.arange(len(pick), device=pick.device), pick]

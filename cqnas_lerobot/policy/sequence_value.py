@@ -68,3 +68,14 @@ def score_candidates(critic, hws: list[Tensor], candidates: Tensor, level_ids: T
     logits = sequence_logits(critic, [torch.cat([h] * c) for h in hws], candidates.transpose(0, 1).flatten(0, 1),
                              level_ids, bins)  # fmt: skip
     return logits.view(c, n, *logits.shape[1:]), sequence_score(logits, support, distributional).view(c, n).T
+
+
+def lowest_scores(members, img: Tensor | None, state: Tensor | None, candidates: Tensor, scores: Tensor,
+                  level_ids: Tensor, bins: int, support: Tensor, distributional: bool) -> Tensor:  # fmt: skip
+    """The ensemble minimum (IBRL): scores [N, C] of candidates [N, C, K, D] lowered to each further critic's
+    score of the same candidate where that is lower (the features [N, ...] are embedded by each critic)."""
+    for member in members:
+        hws = member.embed(img, state)
+        scores = torch.minimum(scores, score_candidates(member, hws, candidates, level_ids, bins, support,
+                                                        distributional)[1])  # fmt: skip
+    return scores

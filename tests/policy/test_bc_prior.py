@@ -187,7 +187,8 @@ def test_chunk_shorter_than_the_sequence_is_refused(tmp_path, stats):
 def random_critic_policy(act_dir, stats, **kw) -> CQNASPolicy:
     policy = prior_policy(act_dir, stats, use_distributional=False, use_dueling=False, **kw)
     torch.manual_seed(11)
-    for critic in (policy.critic, policy.critic_target):  # non-zero heads, online and target different
+    critics = [policy.critic, policy.critic_target, *policy.choice_critics, *policy.choice_critics_target]
+    for critic in critics:  # non-zero heads, online and target different
         for p in critic.parameters():
             torch.nn.init.normal_(p, std=0.5)
     return policy
@@ -240,6 +241,84 @@ def test_n_candidates_acting_and_target_are_the_brute_force_best(act_dir, stats,
         best = max(range(1, 6), key=lambda j: scores[j])
         seq = offered[i, best - 1] if scores[best] > scores[0] else own[i]
         torch.testing.assert_close(action[i], seq[0])
+
+
+def test_the_choice_critics_minimum_picks_acting_and_target_as_a_brute_force_does(act_dir, stats):
+    """choice_critics=3 (IBRL's ensemble minimum): every candidate, the greedy sequence included, scores the
+    lowest of the three critics' scores; the pick is the brute-force best of those, the bootstrapped value
+    and the greedy search stay the first critic's."""
+    policy = random_critic_policy(
+        act_dir, stats, execution="first_action", choice_critics=3, bc_preference=0.01
+    )
+    n, k = 8, policy.config.action_sequence
+    proposals = torch.rand(n, 3, k, ACTION_DIM) * 2 - 1  # as 3 samples of a stochastic prior
+    state = torch.randn(n, STATE_DIM)
+
+    def brute_pick(critics, own, i):
+        scores = [
+            min(brute_score(policy, c, state[i], seq) for c in critics) for seq in [own[i], *proposals[i]]
+        ]
+        best = max(range(1, 4), key=lambda j: scores[j] + 0.01)
+        return best if scores[best] + 0.01 > scores[0] else 0
+
+    targets = [policy.critic_target, *policy.choice_critics_target]
+    target, taken = policy.bootstrap_logits(None, state, proposals)
+    own_idx = policy.greedy_bins(policy.critic, policy.critic.embed(None, state))  # online critic's greedy
+    own = codec.decode(own_idx.movedim(1, 0), policy.config.bins)
+    picks = [brute_pick(targets, own, i) for i in range(n)]
+    for i, pick in enumerate(picks):
+        seq = own[i] if pick == 0 else proposals[i, pick - 1]
+        hws = policy.critic_target.embed(None, state[i : i + 1])
+        want = sequence_logits(policy.critic_target, hws, seq[None], policy.level_ids, policy.config.bins)
+        torch.testing.assert_close(target[i : i + 1], want)
+        assert bool(taken[i]) is (pick > 0)
+    assert picks != [brute_pick(targets[:1], own, i) for i in range(n)]  # the minimum changed some choices
+
+    policy.bc.proposal = lambda batch, slot=-1: proposals
+    action = policy.select_action({bl.OBS_STATE: state})
+    own = codec.decode(
+        policy.greedy_bins(policy.critic_target, policy.critic_target.embed(None, state)).movedim(1, 0),
+        policy.config.bins,
+    )
+    for i in range(n):
+        pick = brute_pick(targets, own, i)
+        torch.testing.assert_close(action[i], (own[i] if pick == 0 else proposals[i, pick - 1])[0])
+
+
+def test_the_choice_critics_learn_track_their_targets_and_are_saved(act_dir, stats, tmp_path):
+    """Each choice critic is in the optimizer (its target is not), is moved by the update's loss, its target
+    follows it on the critic's schedule, and a saved policy loads all of them back."""
+    policy = prior_policy(
+        act_dir, stats, choice_critics=2, critic_target_update_freq=2, critic_target_tau=1.0
+    )
+    policy.train()
+    member, member_target = policy.choice_critics[0], policy.choice_critics_target[0]
+    optimized = {id(p) for p in policy.get_optim_params()}
+    assert all(id(p) in optimized for p in member.parameters())
+    assert not any(id(p) in optimized for p in member_target.parameters())
+    before = [p.detach().clone() for p in member.parameters()]
+    optimizer = torch.optim.Adam(policy.get_optim_params(), lr=1e-2)
+    batch = make_batch(policy.config, 8)
+    batch[raw_key(bl.OBS_STATE)] = batch[bl.OBS_STATE]
+    for update in range(2):
+        loss, _ = policy.forward(batch)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        policy.update()
+        copied = all(torch.equal(a, b) for a, b in zip(member.parameters(), member_target.parameters()))
+        assert copied is (update == 1)  # the hard copy at the second update only
+    assert any(not torch.equal(a, b) for a, b in zip(before, member.parameters()))
+    policy.save_pretrained(tmp_path / "saved")
+    loaded = CQNASPolicy.from_pretrained(tmp_path / "saved")
+    for a, b in zip(policy.state_dict().values(), loaded.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert len(loaded.choice_critics) == 1 and len(loaded.choice_critics_target) == 1
+
+
+def test_choice_critics_without_a_prior_are_refused_in_one_line():
+    with pytest.raises(ValueError, match=r"choice_critics=2.*set --policy.bc_policy_path"):
+        make_config(STATE_DIM, ACTION_DIM, image=False, frame_stack=1, choice_critics=2)
 
 
 def test_box_search_is_the_level_by_level_best_inside_the_box(act_dir, stats):
