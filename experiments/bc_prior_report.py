@@ -19,8 +19,14 @@ import numpy as np
 
 from cqnas_lerobot.analysis.campaign_records import read_records
 from experiments import campaign
+from experiments.common.modes import default_mode_of
 from experiments.common.report import write_up_main
-from experiments.common.stats import improvement_interval, iqm_difference_interval, iqm_interval
+from experiments.common.stats import (
+    improvement_interval,
+    iqm_difference_interval,
+    iqm_interval,
+    paired_difference_interval,
+)
 
 METHODS = {  # method -> short name in the tables
     "cqnas_k4_act_prior": "IBRL's argmax",
@@ -364,7 +370,45 @@ def chosen_at_five_seeds(results: Path) -> list[str]:
         if len(_runs(records, CHOSEN)) <= len(PILOT_SEEDS):
             continue
         lines += [f"## The pilot's choice at more seeds: {task}, {noise} demos", "", *run_table(records),
-                  *method_summary(records, CHOSEN), "", *early_online(records)]  # fmt: skip
+                  *goals(records, CHOSEN), *early_online(records)]  # fmt: skip
+    return lines
+
+
+def _met(ok: bool) -> str:
+    return "**met**" if ok else "**not met**"
+
+
+def goals(records, method) -> list[str]:
+    """Issue 41's goals for `method` on one cell, each met or not with its numbers; every comparison paired by
+    seed, the ACT of a seed being the very one its hybrid started from (the act records of the same folders)."""
+    runs = _runs(records, method)
+    final, offline = (np.array([r[k] for r in runs]) for k in ("final_success", "offline_success"))
+    versus_act = paired_difference_interval(final, np.array([r["act_success"] for r in runs]))
+    gain = paired_difference_interval(final, offline)
+    steps = sorted({e["env_step"] for r in runs for e in r["curve"] if e["phase"] == "online"})
+    means = [np.mean([(_curve_at(r, t) or {}).get("success_rate", np.nan) for r in runs]) for t in steps]
+    low = int(np.nanargmin(means))
+    lines = [f"Goals, {_seeds(runs)} at {runs[0]['env_steps']} env steps (IQM of the per-seed pairs, 95% exact "
+             "bootstrap over seeds):", "",
+             f"- hybrid - its own ACT, default modes (hybrid {default_mode_of(runs[0])}, ACT "
+             f"{default_mode_of(_act_record(records, runs[0]['seed']))}): "
+             f"{_ci(versus_act)} (goal >= +0.10, the interval above 0): {_met(versus_act[0] >= 0.10 and versus_act[1] > 0)};"]  # fmt: skip
+    task = runs[0]["task"]
+    best = campaign.best_modes(records, task)
+    if method in best and "act" in best:
+        how = campaign.chosen_on(records, task)
+        scores = {m: dict(zip((r["seed"] for r in campaign._mode_runs(records, m, task)),
+                              campaign._mode_scores(records, m, task, best[m][0]))) for m in (method, "act")}  # fmt: skip
+        seeds = sorted(set(scores[method]) & set(scores["act"]))
+        d = paired_difference_interval(*(np.array([scores[m][s] for s in seeds]) for m in (method, "act")))
+        where = "validation start states" if {how[method], how["act"]} == {"validation"} else "**in-sample**"
+        lines.append(f"- the same at each one's best mode (hybrid {best[method][0]}, ACT {best['act'][0]}, chosen on "
+                     f"the {where}; {_seeds([{'seed': s} for s in seeds])}): {_ci(d)}: {_met(d[0] >= 0.10 and d[1] > 0)};")  # fmt: skip
+    lines += [f"- online gain (end - after the offline phase): {_ci(gain)} (goal >= +0.10, the interval above 0): "
+              f"{_met(gain[0] >= 0.10 and gain[1] > 0)};",
+              f"- lowest evaluation, mean over seeds: {means[low]:.2f} at {steps[low]} env steps against "
+              f"{offline.mean():.2f} after the offline phase (goal >= {offline.mean() - 0.05:.2f}): "
+              f"{_met(means[low] >= offline.mean() - 0.05 - 1e-9)}.", ""]  # fmt: skip
     return lines
 
 
