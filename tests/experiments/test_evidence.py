@@ -172,3 +172,24 @@ def test_the_write_ups_are_what_their_generators_make_of_the_records(tmp_path, m
         assert (tmp_path / name).read_text() == (RESULTS / "campaign" / name).read_text(), (
             f"results/campaign/{name} is not what its generator makes of the records: regenerate it"
         )
+
+
+def test_the_goals_are_reported_met_only_where_the_numbers_meet_them():
+    """issue 41's goals for a hybrid at 5 seeds: +0.20 over its own ACT and +0.20 online gain (met), but a dip
+    to 0.50 at 1k env steps from 0.60 after the offline phase (not met: the goal is >= 0.55)."""
+
+    def record(method, seed, final, curve=()):
+        return {"method": method, "seed": seed, "task": "pick-place-v3", "env_steps": 2000, "final_success": final,
+                "offline_success": 0.6, "act_success": 0.6 + 0.01 * seed,
+                "curve": [{"phase": "online", "env_step": t, "success_rate": x} for t, x in curve]}  # fmt: skip
+
+    chosen = bc_prior_report.CHOSEN
+    records = [record("act", s, 0.6 + 0.01 * s) for s in range(5)]
+    records += [record(chosen, s, 0.8 + 0.01 * s, [(1000, 0.5), (2000, 0.8 + 0.01 * s)]) for s in range(5)]
+    text = "\n".join(bc_prior_report.goals(records, chosen))
+    assert re.search(r"its own ACT, default modes .*: \+0\.20 \[\+0\.20, \+0\.20\] .*: \*\*met\*\*", text)
+    assert re.search(r"online gain .*: \+0\.2\d \[.*\] .*: \*\*met\*\*", text)
+    assert re.search(r"lowest evaluation, mean over seeds: 0\.50 at 1000 .*>= 0\.55\): \*\*not met\*\*", text)
+    records = [r if r["method"] == "act" else {**r, "final_success": 0.65} for r in records]
+    text = "\n".join(bc_prior_report.goals(records, chosen))
+    assert "default modes" in text and text.count("**not met**") == 3  # +0.05 - ACT, +0.05 gain, the dip
