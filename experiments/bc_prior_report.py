@@ -317,7 +317,9 @@ def pilot(results: Path) -> list[str]:
     lines = ["## Candidates for the online phase: the pilot (pick-place-v3, noisy)", "",
              "Several candidates per state, a BC-only warm-up, Cal-QL's calibrated critic and where the exploration "
              "noise goes, each on its own beside the control (Cal-QL's arm never bound, ran bit-identical to the "
-             "control and was stopped: [bc_prior_notes.md](bc_prior_notes.md)).", "",
+             "control and was stopped: [bc_prior_notes.md](bc_prior_notes.md)); and on the chosen arm (the noise "
+             "on the executed action) the choice by the minimum of two critics' scores "
+             "(`--policy.choice_critics=2`, IBRL's ensemble minimum).", "",
              "The same recipe and budget as above, on the cell where the online phase added nothing; every hybrid "
              "of a seed starts from the same ACT (its folder and per-episode outcomes in the record), so "
              "'hybrid - ACT' is paired by start state. Records: "
