@@ -4,7 +4,8 @@ forward() consumes the batch of `cqnas_lerobot.batch_layout` after the preproces
 action scaled to [-1, 1]); acting keeps its own frame-stack history, since environments give single frames. With a BC prior
 (`bc_policy_path`, bc_prior.py) the critic chooses among its own greedy sequence and the BC prior's candidates
 (its chunks, perturbed copies, the critic's search in a box around the chunk), by the value the TD loss gives
-a taken sequence (sequence_value.py), in one batched critic call, when acting and in the TD target.
+a taken sequence (sequence_value.py), in one batched critic call, when acting and in the TD target; with
+`choice_critics` > 1 by the lowest of that many critics' values (IBRL's ensemble minimum).
 """
 
 import copy
