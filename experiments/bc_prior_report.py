@@ -19,7 +19,7 @@ import numpy as np
 
 from cqnas_lerobot.analysis.campaign_records import read_records
 from experiments import campaign
-from experiments.common.modes import default_mode_of
+from experiments.common.modes import default_mode_of, modes_of
 from experiments.common.report import write_up_main
 from experiments.common.stats import (
     improvement_interval,
@@ -92,6 +92,14 @@ def _curve_at(record, step):
     return next(
         (e for e in record.get("curve") or [] if e.get("env_step") == step and e["phase"] == "online"), None
     )
+
+
+def _lowest_mean_evaluation(runs) -> tuple[float, int]:
+    """The lowest online evaluation's success, mean over the runs, and the env step it is at."""
+    steps = sorted({e["env_step"] for r in runs for e in r["curve"] if e["phase"] == "online"})
+    means = [np.mean([(_curve_at(r, t) or {}).get("success_rate", np.nan) for r in runs]) for t in steps]
+    low = int(np.nanargmin(means))
+    return float(means[low]), steps[low]
 
 
 def _offline_end(record):
@@ -345,15 +353,13 @@ def pilot(results: Path) -> list[str]:
         if not runs:
             continue
         offline = np.mean([r["offline_success"] for r in runs])
-        steps = sorted({e["env_step"] for r in runs for e in r["curve"] if e["phase"] == "online"})
-        means = [np.mean([(_curve_at(r, t) or {}).get("success_rate", np.nan) for r in runs]) for t in steps]
-        low = int(np.nanargmin(means))
+        lowest, lowest_step = _lowest_mean_evaluation(runs)
         paired = _paired_states(runs)
         at_best = _at_validated_best_modes(records, method, runs)
         summary.append(
             f"- **{name}** ({_seeds(runs)}): mean at the end {np.mean([r['final_success'] for r in runs]):.2f}; "
             f"online gain {np.mean([r['final_success'] - r['offline_success'] for r in runs]):+.2f} (goal >= "
-            f"+0.10); lowest evaluation (mean over seeds) {means[low]:.2f} at {steps[low]} env steps against "
+            f"+0.10); lowest evaluation (mean over seeds) {lowest:.2f} at {lowest_step} env steps against "
             f"{offline:.2f} after the offline phase (goal: >= {offline - 0.05:.2f}); hybrid - its own ACT "
             f"{np.mean([r['final_success'] - r['act_success'] for r in runs]):+.2f}"
             + (f", per start state {_ci(paired)} over {len(runs) * len(runs[0]['final_successes'])} pairs"
@@ -387,9 +393,7 @@ def goals(records, method) -> list[str]:
     final, offline = (np.array([r[k] for r in runs]) for k in ("final_success", "offline_success"))
     versus_act = paired_difference_interval(final, np.array([r["act_success"] for r in runs]))
     gain = paired_difference_interval(final, offline)
-    steps = sorted({e["env_step"] for r in runs for e in r["curve"] if e["phase"] == "online"})
-    means = [np.mean([(_curve_at(r, t) or {}).get("success_rate", np.nan) for r in runs]) for t in steps]
-    low = int(np.nanargmin(means))
+    lowest, lowest_step = _lowest_mean_evaluation(runs)
     lines = [f"Goals, {_seeds(runs)} at {runs[0]['env_steps']} env steps (IQM of the per-seed pairs, 95% exact "
              "bootstrap over seeds):", "",
              f"- hybrid - its own ACT, default modes (hybrid {default_mode_of(runs[0])}, ACT "
@@ -398,19 +402,19 @@ def goals(records, method) -> list[str]:
     task = runs[0]["task"]
     best = campaign.best_modes(records, task)
     if method in best and "act" in best:
-        how = campaign.chosen_on(records, task)
-        scores = {m: dict(zip((r["seed"] for r in campaign._mode_runs(records, m, task)),
-                              campaign._mode_scores(records, m, task, best[m][0]))) for m in (method, "act")}  # fmt: skip
-        seeds = sorted(set(scores[method]) & set(scores["act"]))
-        d = paired_difference_interval(*(np.array([scores[m][s] for s in seeds]) for m in (method, "act")))
+        how, acts = campaign.chosen_on(records, task), {r["seed"]: r for r in _runs(records, "act")}
+        (ours, _), (theirs, _) = best[method], best["act"]
+        paired = [r for r in runs if modes_of(r) and modes_of(acts.get(r["seed"], {}))]
+        d = paired_difference_interval(np.array([modes_of(r)[ours]["success"] for r in paired]),
+                                       np.array([modes_of(acts[r["seed"]])[theirs]["success"] for r in paired]))  # fmt: skip
         where = "validation start states" if {how[method], how["act"]} == {"validation"} else "**in-sample**"
-        lines.append(f"- the same at each one's best mode (hybrid {best[method][0]}, ACT {best['act'][0]}, chosen on "
-                     f"the {where}; {_seeds([{'seed': s} for s in seeds])}): {_ci(d)}: {_met(d[0] >= 0.10 and d[1] > 0)};")  # fmt: skip
+        lines.append(f"- the same at each one's best mode (hybrid {ours}, ACT {theirs}, chosen on the {where}; "
+                     f"{_seeds(paired)}): {_ci(d)}: {_met(d[0] >= 0.10 and d[1] > 0)};")  # fmt: skip
     lines += [f"- online gain (end - after the offline phase): {_ci(gain)} (goal >= +0.10, the interval above 0): "
               f"{_met(gain[0] >= 0.10 and gain[1] > 0)};",
-              f"- lowest evaluation, mean over seeds: {means[low]:.2f} at {steps[low]} env steps against "
+              f"- lowest evaluation, mean over seeds: {lowest:.2f} at {lowest_step} env steps against "
               f"{offline.mean():.2f} after the offline phase (goal >= {offline.mean() - 0.05:.2f}): "
-              f"{_met(means[low] >= offline.mean() - 0.05 - 1e-9)}.", ""]  # fmt: skip
+              f"{_met(lowest >= offline.mean() - 0.05 - 1e-9)}.", ""]  # fmt: skip
     return lines
 
 

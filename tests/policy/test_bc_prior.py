@@ -258,7 +258,7 @@ def test_the_choice_critics_minimum_picks_acting_and_target_as_a_brute_force_doe
         scores = [
             min(brute_score(policy, c, state[i], seq) for c in critics) for seq in [own[i], *proposals[i]]
         ]
-        best = max(range(1, 4), key=lambda j: scores[j] + 0.01)
+        best = max(range(1, 4), key=lambda j: scores[j])  # the best proposal; then the preference 0.01
         return best if scores[best] + 0.01 > scores[0] else 0
 
     targets = [policy.critic_target, *policy.choice_critics_target]
