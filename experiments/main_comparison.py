@@ -16,8 +16,11 @@ observation.environment_state, so the state is given as both).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from experiments import common
 from experiments.common import Method, Run
+from experiments.common.bc_prior import check_act_from
 
 # ------------------------------------------------------------------------------------ hyperparameters
 SEEDS = 5
@@ -154,6 +157,11 @@ def extra_args(parser):
     parser.add_argument("--pixel_tasks", nargs="+", default=PIXEL_TASKS, help="tasks with pixels; 'none'")
     parser.add_argument("--noise", default=NOISE, help="dataset noise preset")
     common.add_act_args(parser)
+    parser.add_argument(
+        "--act_from", type=Path, default=None, metavar="OUT",
+        help="the BC-prior runs start from the finished ACT of the same task / noise / seed under this "
+        "experiment's --out, as it is (its own updates), e.g. a 30k-step budget from the 10k runs' ACTs",
+    )  # fmt: skip
 
 
 def plan(argv: list[str] | None = None) -> tuple:
@@ -175,6 +183,7 @@ def plan(argv: list[str] | None = None) -> tuple:
         for task in tasks
         for m in methods
     ]
+    check_act_from(args, runs)
     return args, runs
 
 

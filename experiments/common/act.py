@@ -71,14 +71,14 @@ def act_eval_args(args, run: Run, policy_dir: Path, out_dir: Path, episode_lengt
     return flags(options), extra_env
 
 
-def train_act(args, run: Run, run_dir: Path) -> dict:
+def train_act(args, run: Run, run_dir: Path, steps: int | None = None) -> dict:
     """Behaviour cloning with LeRobot's ACT: lerobot-train on the same dataset for as many updates as
-    CQN-AS makes (offline_steps + online_steps x utd_ratio) at the same samples per update (2 x batch_size:
-    CQN-AS samples batch_size from all data + batch_size demos), then lerobot-eval on the same held-out
-    seeds."""
+    CQN-AS makes (offline_steps + online_steps x utd_ratio; or `steps`) at the same samples per update
+    (2 x batch_size: CQN-AS samples batch_size from all data + batch_size demos), then lerobot-eval on the
+    same held-out seeds."""
     act_set = parse_overrides(getattr(args, "act_overrides", []))
     act = {**getattr(args, "act_config", {}), **act_set}
-    steps = cqnas_updates(args, run)
+    steps = steps or cqnas_updates(args, run)
     batch = int(act_set.get("batch_size", 2 * int(train_option(args, run, "batch_size"))))
     act.pop("batch_size", None)
     episode_length = int(train_option(args, run, "env.episode_length"))

@@ -548,3 +548,39 @@ def test_act_prior_reuses_the_cells_act_and_every_mode_is_evaluated(main_out, ca
     assert all(len(m["successes"]) == 1 for m in hybrid["modes"].values())
     act = json.loads(act_path.read_text())
     assert set(act["modes"]) == set(ACT_MODES) and act["final_success"] == act_before["final_success"]
+
+
+def test_a_longer_budget_starts_from_another_experiments_finished_act(main_out, cache, tmp_path):
+    """--act_from: a BC-prior run with twice the online steps starts from the 10-step experiment's finished ACT
+    as it is (its own updates, its evaluation), trains no ACT, and pairs with that very ACT; an ACT that is
+    not there, or an `act` method beside --act_from, is refused before any work."""
+    act_path = next(main_out.glob("runs/state/act/*/seed0.json"))
+    act = json.loads(act_path.read_text())
+    longer = tmp_path / "longer"
+
+    def argv(*methods, act_from=main_out):
+        return tiny(longer, cache, "--pixel_tasks", "none", "--online_steps", "20", "--act_from", str(act_from),
+                    "--methods", *methods, *HALF_UTD, *TINY_ACT)  # fmt: skip
+
+    run_counted = common.launch.run_counted
+
+    def no_act_training(tool, *rest, **kwargs):
+        assert tool != "lerobot-train", "an ACT was trained: it is the other experiment's"
+        return run_counted(tool, *rest, **kwargs)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(common.launch, "run_counted", no_act_training)
+        main_comparison.main(argv("cqnas_k4_act_prior"))
+    hybrid = json.loads(next(longer.glob("runs/state/cqnas_k4_act_prior/*/seed0.json")).read_text())
+    assert hybrid["env_steps"] == 20 and hybrid["updates"] == 5 + 20 // 2
+    assert (
+        hybrid["act_dir"] == act["run_dir"]
+        and hybrid["config"]["policy"]["bc_policy_path"] == act["policy_dir"]
+    )
+    assert hybrid["act_successes"] == act["final_successes"]
+    assert f"--steps={act['updates']} " in hybrid["act_command"]  # 10, where this budget's ACT would get 15
+    assert not (longer / "runs" / "state" / "act").exists()
+    with pytest.raises(SystemExit, match="drop 'act' from --methods"):
+        main_comparison.plan(argv("act", "cqnas_k4_act_prior"))
+    with pytest.raises(SystemExit, match="no finished ACT for push-v3 / noisy / seed 0"):
+        main_comparison.plan(argv("cqnas_k4_act_prior", act_from=tmp_path / "elsewhere"))
