@@ -279,6 +279,14 @@ PILOT_METHODS = {
 }
 
 
+def _critic_wall(record) -> str:
+    """The critic part's wall-clock; a lower bound where a launch was killed before its time was counted."""
+    wall, made, counted = record.get("critic_wall_s") or 0, record.get("launches"), record.get("counted_launches")  # fmt: skip
+    if made is not None and counted < made:
+        return f">= {wall:.0f} s ({counted} of {made} launches counted)"
+    return f"{wall:.0f} s"
+
+
 def _paired_states(runs) -> tuple[float, float, float] | None:
     """Hybrid - its own ACT over every (seed, start state) pair: mean and a 95% bootstrap interval over the
     pairs (10k draws, fixed seed); None where a record lacks its ACT's per-episode outcomes."""
@@ -349,7 +357,7 @@ def pilot(results: Path) -> list[str]:
                          f"{_f(at1k and at1k['success_rate'])} | {_f(min(online, default=None))} | "
                          f"{r['final_success']:.2f} | {r['final_success'] - r['offline_success']:+.2f} | "
                          f"{r['final_success'] - r['act_success']:+.2f} | {_f(acting_target[0])} / "
-                         f"{_f(acting_target[1])} | {r.get('critic_wall_s') or 0:.0f} s |")  # fmt: skip
+                         f"{_f(acting_target[1])} | {_critic_wall(r)} |")  # fmt: skip
         if not runs:
             continue
         offline = np.mean([r["offline_success"] for r in runs])

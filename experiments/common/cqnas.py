@@ -40,6 +40,8 @@ def train_cqnas(args, run: Run, run_dir: Path, extra: dict | None = None) -> dic
         if last is None:
             shutil.rmtree(run_dir, ignore_errors=True)
             walls.unlink(missing_ok=True)
+            for stale in _resume_logs(run_dir):
+                stale.unlink()
             launch_args, log = train_args, run_dir.with_name(run_dir.name + ".log")
         else:  # stopped mid-run (its launch was stopped)
             launch_args = [*train_args, "--resume=true"]
@@ -48,13 +50,21 @@ def train_cqnas(args, run: Run, run_dir: Path, extra: dict | None = None) -> dic
     record = read_cqnas_run(run_dir)
     if not spec.KEEP_CHECKPOINTS:
         shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
+    launches = [run_dir.with_name(run_dir.name + ".log"), *_resume_logs(run_dir)]
     record.update(
         wall_s=launch.counted_wall(walls),
+        # fewer counted than made: a launch was killed before its time was written (wall_s is a lower bound)
+        launches=sum(log.exists() for log in launches),
+        counted_launches=len(walls.read_text().split()) if walls.exists() else 0,
         command=shlex.join(["cqnas-train", *train_args]),
         dataset=dataset_brief(data),
         launcher="inprocess" if args.inprocess else "subprocess",
     )
     return record
+
+
+def _resume_logs(run_dir: Path) -> list[Path]:
+    return sorted(run_dir.parent.glob(f"{run_dir.name}.resume_*.log"))
 
 
 def read_cqnas_run(run_dir: Path) -> dict:

@@ -7,9 +7,11 @@ import shlex
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
+from experiments.common.files import write_text
 from experiments.common.spec import ROOT
 
 ENTRY_POINTS = {  # console script -> module with main()
@@ -59,16 +61,33 @@ def run_tool(tool: str, args: list[str], log_path: Path, inprocess: bool, env: d
     return time.perf_counter() - t0
 
 
+WALL_HEARTBEAT_S = 60.0  # how often a running launch's seconds so far are written
+
+
 def run_counted(tool: str, args: list[str], log_path: Path, inprocess: bool, walls: Path, env=None) -> None:
-    """run_tool, adding its wall seconds as a line to `walls`, also when it is stopped (SIGTERM, Ctrl-C): a
-    run resumed over several launches costs the sum. A launch killed outright is not counted."""
+    """run_tool, its wall seconds a line of `walls`: a run resumed over several launches costs the sum. The
+    line is rewritten every WALL_HEARTBEAT_S while it runs, so a launch killed outright (a session's end,
+    SIGKILL) still counts up to its last heartbeat."""
+    walls.parent.mkdir(parents=True, exist_ok=True)
+    earlier = walls.read_text() if walls.exists() else ""
     t0 = time.perf_counter()
+
+    def write_elapsed():
+        write_text(walls, f"{earlier}{time.perf_counter() - t0:.1f}\n")
+
+    def heartbeat():
+        while not stop.wait(WALL_HEARTBEAT_S):
+            write_elapsed()
+
+    stop = threading.Event()
+    beat = threading.Thread(target=heartbeat, daemon=True)
+    beat.start()
     try:
         run_tool(tool, args, log_path, inprocess, env=env)
     finally:
-        walls.parent.mkdir(parents=True, exist_ok=True)
-        with open(walls, "a") as f:
-            f.write(f"{time.perf_counter() - t0:.1f}\n")
+        stop.set()
+        beat.join()
+        write_elapsed()
 
 
 def counted_wall(walls: Path) -> float | None:

@@ -154,6 +154,7 @@ def test_interrupted_critic_run_goes_on_from_its_last_checkpoint(cache, tmp_path
     assert record["updates"] == 5 + 10 // 2 and record["env_steps"] == 10
     assert [e["env_step"] for e in record["curve"]] == [e["env_step"] for e in first_curve]
     assert len((run_dir.parent / "seed0.wall_s.txt").read_text().split()) == 2 and record["wall_s"] > 0
+    assert record["launches"] == record["counted_launches"] == 2
 
 
 def test_execution_modes_of_main_policies(main_out, cache, tmp_path):
