@@ -390,6 +390,41 @@ def chosen_at_five_seeds(results: Path) -> list[str]:
     return lines
 
 
+LONGER = "proposals_30k"  # under results/campaign/: the chosen arm with 30k online env steps (main_comparison --act_from)
+LONGER_STEPS = (10_000, 20_000, 30_000)
+
+
+def longer_budget(results: Path) -> list[str]:
+    """The chosen arm with three times the online budget, from the same ACTs as its 10k runs: success at 10k /
+    20k / 30k env steps, and the goals at the end, paired with those ACTs."""
+    lines = []
+    for (noise, task), records in load(results / "campaign" / LONGER).items():
+        runs = _runs(records, CHOSEN)
+        if not runs:
+            continue
+        # the ACT records of the very folders these runs started from (the 10k experiment's)
+        started_from = {r["act_dir"] for r in runs}
+        acts = [r for _, r in read_records(results / "campaign" / "proposals" / noise, f"runs/state/act/{task}/seed*.json")
+                if r["run_dir"] in started_from]  # fmt: skip
+        lines += [f"## The pilot's choice at {LONGER_STEPS[-1] // 1000}k env steps: {task}, {noise} demos", "",
+                  f"Three times the online env steps and updates, from the ACTs of the {LONGER_STEPS[0] // 1000}k "
+                  f"runs as they are (`--act_from`, {acts[0]['updates'] if acts else '-'} updates each): the "
+                  "authors' CQN-AS passes ACT only from 20k steps on BiGym. Records: "
+                  f"[{LONGER}/{noise}]({LONGER}/{noise}/runs/state/); command: the pilot's, with `--online_steps "
+                  f"30000 --records results/campaign/{LONGER}/{noise} --out outputs/experiments/{LONGER}/{noise} "
+                  f"--act_from outputs/experiments/proposals/{noise}`.", "",
+                  "| seed | its ACT | after the offline phase | lowest online evaluation | "
+                  + " | ".join(f"at {t // 1000}k" for t in LONGER_STEPS) + " |",
+                  "| --- " * (4 + len(LONGER_STEPS)) + "|"]  # fmt: skip
+        for r in runs:
+            online = [e["success_rate"] for e in r["curve"] if e["phase"] == "online"]
+            at = [_f((_curve_at(r, t) or {}).get("success_rate")) for t in LONGER_STEPS]
+            lines.append(f"| {r['seed']} | {r['act_success']:.2f} | {r['offline_success']:.2f} | "
+                         f"{min(online):.2f} | " + " | ".join(at) + " |")  # fmt: skip
+        lines += ["", *goals([*runs, *acts], CHOSEN)]
+    return lines
+
+
 def _met(ok: bool) -> str:
     return "**met**" if ok else "**not met**"
 
@@ -465,7 +500,7 @@ def report(results: Path) -> list[str]:
             if _runs(records, method):
                 lines += method_summary(records, method)
         lines += ["", *early_online(records), *acting_only(records)]
-    lines += pilot(results) + chosen_at_five_seeds(results)
+    lines += pilot(results) + chosen_at_five_seeds(results) + longer_budget(results)
     lines += ["## The ACTs the hybrids started from", "", *act_retrained(cells), *cost(cells)]
     lines += ["Not in the records (measured on one checkpoint, or by the speed benchmark): why IBRL's plain argmax "
               "rarely takes ACT's sequence, and the cost per update and per acting step: "

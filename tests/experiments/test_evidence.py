@@ -193,3 +193,35 @@ def test_the_goals_are_reported_met_only_where_the_numbers_meet_them():
     records = [r if r["method"] == "act" else {**r, "final_success": 0.65} for r in records]
     text = "\n".join(bc_prior_report.goals(records, chosen))
     assert "default modes" in text and text.count("**not met**") == 3  # +0.05 - ACT, +0.05 gain, the dip
+
+
+def test_the_longer_budget_reads_its_runs_at_10k_20k_30k_and_pairs_them_with_the_10k_runs_acts(tmp_path):
+    """bc_prior.md's 30k section: each seed's success at 10k / 20k / 30k env steps from its own curve, and the
+    goals at the end against the ACT records of the 10k experiment (the ACTs these runs started from)."""
+    chosen, task = bc_prior_report.CHOSEN, "pick-place-v3"
+
+    def write(folder, method, seed, record):
+        path = (
+            tmp_path / "campaign" / folder / "noisy" / "runs" / "state" / method / task / f"seed{seed}.json"
+        )
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"method": method, "seed": seed, "task": task, **record}))
+
+    for s in range(3):
+        act_dir = f"outputs/experiments/proposals/noisy/runs/state/act/{task}/seed{s}"
+        write("proposals", "act", s, {"final_success": 0.6, "offline_success": 0.6, "updates": 5300,
+                                      "run_dir": act_dir})  # fmt: skip
+        curve = [{"phase": "offline", "env_step": 0, "success_rate": 0.6}]
+        curve += [{"phase": "online", "env_step": t, "success_rate": 0.5 + 0.1 * t / 10_000 + 0.01 * s}
+                  for t in range(10_000, 30_001, 10_000)]  # fmt: skip
+        write(bc_prior_report.LONGER, chosen, s, {"env_steps": 30_000, "offline_success": 0.6,
+                                                  "final_success": curve[-1]["success_rate"], "act_success": 0.6,
+                                                  "act_dir": act_dir, "curve": curve})  # fmt: skip
+    text = "\n".join(bc_prior_report.longer_budget(tmp_path))
+    assert "at 30k env steps: pick-place-v3, noisy demos" in text and "5300 updates each" in text
+    assert (
+        "| 2 | 0.60 | 0.60 | 0.62 | 0.62 | 0.72 | 0.82 |" in text
+    )  # seed, ACT, offline, lowest, 10k, 20k, 30k
+    assert re.search(r"seeds 0-2 at 30000 env steps", text)
+    assert re.search(r"its own ACT, default modes .*: \+0\.21 \[\+0\.20, \+0\.22\] .*: \*\*met\*\*", text)
+    assert re.search(r"lowest evaluation, mean over seeds: 0\.61 at 10000 .*>= 0\.55\): \*\*met\*\*", text)
