@@ -275,6 +275,7 @@ PILOT_METHODS = {
     "cqnas_k4_act_prior_pref_calql": "+ Cal-QL's calibrated push-down (weight 1)",
     "cqnas_k4_act_prior_pref_noise_executed": "exploration noise on the executed action (ACT's chunk too)",
     "cqnas_k4_act_prior_pref_noise_executed_min2": "the noise on the executed action + the minimum of 2 critics",
+    "cqnas_k4_act_prior_pref_noise_executed_bconly2000": "the noise on the executed action + ACT alone for 2000 steps",
     "cqnas_k4_act_prior_pref": "preference 0.01 alone (the control)",
 }
 

@@ -114,6 +114,17 @@ METHODS = [
             "policy.exploration_noise": "executed",
         },
     ),
+    Method(  # the BC-only warm-up on the chosen arm: the critic may override ACT once it has 2000 steps of its data
+        "cqnas_k4_act_prior_pref_noise_executed_bconly2000",
+        "CQN-AS K=4 + ACT prior, preference 0.01, noise on the executed action, ACT alone for the first 2000 env steps",
+        kind="act_prior",
+        overrides={
+            "policy.action_sequence": 4,
+            "policy.bc_preference": 0.01,
+            "policy.exploration_noise": "executed",
+            "bc_only_steps": 2000,
+        },
+    ),
     Method(  # IBRL's ensemble minimum on the chosen arm: the lower of two critics' scores picks the candidate
         "cqnas_k4_act_prior_pref_noise_executed_min2",
         "CQN-AS K=4 + ACT prior, preference 0.01, noise on the executed action, minimum of 2 critics' scores",
