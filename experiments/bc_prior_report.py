@@ -391,6 +391,55 @@ def chosen_at_five_seeds(results: Path) -> list[str]:
     return lines
 
 
+ON_THE_CHOSEN_ARM = (
+    "cqnas_k4_act_prior_pref_noise_executed_min2",
+    "cqnas_k4_act_prior_pref_noise_executed_bconly2000",
+)
+
+
+def _levels(r) -> list[str]:
+    """After the offline phase, at 1k, the lowest online evaluation, the end."""
+    online = [e["success_rate"] for e in r["curve"] if e["phase"] == "online"]
+    at1k = _curve_at(r, 1000)
+    return [
+        f"{r['offline_success']:.2f}",
+        _f(at1k and at1k["success_rate"]),
+        _f(min(online)),
+        f"{r['final_success']:.2f}",
+    ]
+
+
+def beyond_the_pilot_seeds(results: Path) -> list[str]:
+    """The candidates built on the chosen arm, at the seeds past the pilot's (where the chosen arm dipped),
+    each seed beside the chosen arm's run of the same seed and ACT."""
+    records = [r for _, r in read_records(results / "campaign" / PILOT, "*/pick-place-v3/seed*.json")]
+    chosen = {r["seed"]: r for r in _runs(records, CHOSEN)}
+    rows, summary = [], []
+    for method in ON_THE_CHOSEN_ARM:
+        runs = [r for r in _runs(records, method) if r["seed"] not in PILOT_SEEDS and r["seed"] in chosen]
+        for r in runs:
+            rows.append(f"| {PILOT_METHODS[method]} | {r['seed']} | {r['act_success']:.2f} | "
+                        + " / ".join(_levels(chosen[r["seed"]])) + " | " + " / ".join(_levels(r)) + " |")  # fmt: skip
+        if runs:
+            theirs = [chosen[r["seed"]] for r in runs]
+            lowest, step = _lowest_mean_evaluation(runs)
+            offline = np.mean([r["offline_success"] for r in runs])
+            summary.append(f"- **{PILOT_METHODS[method]}** ({_seeds(runs)}): end - the chosen arm's "
+                           f"{np.mean([a['final_success'] - b['final_success'] for a, b in zip(runs, theirs, strict=True)]):+.2f}, "
+                           f"- its ACT {np.mean([r['final_success'] - r['act_success'] for r in runs]):+.2f}; lowest "
+                           f"evaluation (mean) {lowest:.2f} at {step} env steps against {offline:.2f} after the offline "
+                           f"phase (the chosen arm: {_lowest_mean_evaluation(theirs)[0]:.2f} against "
+                           f"{np.mean([r['offline_success'] for r in theirs]):.2f}).")  # fmt: skip
+    if not rows:
+        return []
+    return ["## Candidates on the chosen arm, at the seeds past the pilot's", "",
+            "The pilot's recipe at the seeds where the chosen arm dipped at 1k env steps, each run beside the "
+            "chosen arm's run of the same seed (the same ACT). Columns: after the offline phase / at 1k / lowest "
+            "online evaluation / end.", "",
+            "| candidate | seed | its ACT | the chosen arm | the candidate |", "| --- | --- | --- | --- | --- |",
+            *rows, "", *summary, ""]  # fmt: skip
+
+
 LONGER = "proposals_30k"  # under results/campaign/: the chosen arm with 30k online env steps (main_comparison --act_from)
 LONGER_STEPS = (10_000, 20_000, 30_000)
 
@@ -501,7 +550,12 @@ def report(results: Path) -> list[str]:
             if _runs(records, method):
                 lines += method_summary(records, method)
         lines += ["", *early_online(records), *acting_only(records)]
-    lines += pilot(results) + chosen_at_five_seeds(results) + longer_budget(results)
+    lines += (
+        pilot(results)
+        + chosen_at_five_seeds(results)
+        + beyond_the_pilot_seeds(results)
+        + longer_budget(results)
+    )
     lines += ["## The ACTs the hybrids started from", "", *act_retrained(cells), *cost(cells)]
     lines += ["Not in the records (measured on one checkpoint, or by the speed benchmark): why IBRL's plain argmax "
               "rarely takes ACT's sequence, and the cost per update and per acting step: "

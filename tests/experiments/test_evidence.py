@@ -225,3 +225,35 @@ def test_the_longer_budget_reads_its_runs_at_10k_20k_30k_and_pairs_them_with_the
     assert re.search(r"seeds 0-2 at 30000 env steps", text)
     assert re.search(r"its own ACT, default modes .*: \+0\.21 \[\+0\.20, \+0\.22\] .*: \*\*met\*\*", text)
     assert re.search(r"lowest evaluation, mean over seeds: 0\.61 at 10000 .*>= 0\.55\): \*\*met\*\*", text)
+
+
+def test_candidates_past_the_pilot_seeds_sit_beside_the_chosen_arm_of_the_same_seed(tmp_path):
+    """bc_prior.md's section on the chosen arm's candidates at the seeds past the pilot's: each seed's levels
+    beside the chosen arm's of that seed, the pilot's seeds left to the pilot's table."""
+    chosen, candidate, task = bc_prior_report.CHOSEN, bc_prior_report.ON_THE_CHOSEN_ARM[1], "pick-place-v3"
+
+    def write(method, seed, levels):
+        offline, at1k, end = levels
+        path = tmp_path / "campaign" / bc_prior_report.PILOT / method / task / f"seed{seed}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        curve = [{"phase": "offline", "env_step": 0, "success_rate": offline}]
+        curve += [
+            {"phase": "online", "env_step": t, "success_rate": x} for t, x in ((1000, at1k), (2000, end))
+        ]
+        path.write_text(json.dumps({"method": method, "seed": seed, "task": task, "act_success": 0.75,
+                                    "offline_success": offline, "final_success": end, "curve": curve}))  # fmt: skip
+
+    write(chosen, 3, (0.75, 0.55, 0.75))
+    write(candidate, 3, (0.75, 0.80, 0.85))
+    write(chosen, 4, (0.65, 0.45, 0.65))
+    write(candidate, 4, (0.75, 0.70, 0.75))
+    write(candidate, 0, (0.0, 0.0, 0.0))  # a pilot seed: not in this section
+    text = "\n".join(bc_prior_report.beyond_the_pilot_seeds(tmp_path))
+    assert "| 3 | 0.75 | 0.75 / 0.55 / 0.55 / 0.75 | 0.75 / 0.80 / 0.80 / 0.85 |" in text
+    assert "| 4 | 0.75 | 0.65 / 0.45 / 0.45 / 0.65 | 0.75 / 0.70 / 0.70 / 0.75 |" in text
+    assert "| 0 |" not in text
+    assert (
+        "(seeds 3, 4): end - the chosen arm's +0.10, - its ACT +0.05; lowest evaluation (mean) 0.75 at 1000"
+        in text
+    )
+    assert "against 0.75 after the offline phase (the chosen arm: 0.50 against 0.70)" in text
