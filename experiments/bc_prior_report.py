@@ -268,6 +268,7 @@ def cost(cells) -> list[str]:
 
 PILOT = Path("proposals/noisy/runs/state")  # under results/campaign/: issue 41's pilot (pick-place-v3)
 PILOT_SEEDS = (0, 1)
+PILOT_TASK = "pick-place-v3"
 PILOT_METHODS = {
     "cqnas_k4_act_prior_pref_perturb6": "+ 6 perturbed chunks (std 0.1)",
     "cqnas_k4_act_prior_pref_bconly2000": "ACT alone for the first 2000 env steps",
@@ -282,7 +283,8 @@ PILOT_METHODS = {
 
 def _critic_wall(record) -> str:
     """The critic part's wall-clock; a lower bound where a launch was killed before its time was counted."""
-    wall, made, counted = record.get("critic_wall_s") or 0, record.get("launches"), record.get("counted_launches")  # fmt: skip
+    wall, made = record.get("critic_wall_s") or 0, record.get("launches")
+    counted = record.get("counted_launches")
     if made is not None and counted < made:
         return f">= {wall:.0f} s ({counted} of {made} launches counted)"
     return f"{wall:.0f} s"
@@ -386,8 +388,15 @@ def chosen_at_five_seeds(results: Path) -> list[str]:
         records = [r for r in records if r["method"] in (CHOSEN, "act")]
         if len(_runs(records, CHOSEN)) <= len(PILOT_SEEDS):
             continue
+        # the pilot's seeds chose this arm: the seeds past them are the estimate free of that selection
+        held_out = [r for r in records if r["seed"] not in PILOT_SEEDS] if task == PILOT_TASK else []
+        unseen = []
+        if len(_runs(held_out, CHOSEN)) > 1:
+            unseen = ["The same at the seeds the pilot did not see (its choice was made on seeds "
+                      f"{campaign._seed_list(PILOT_SEEDS)}):", "", *goals(held_out, CHOSEN)]  # fmt: skip
         lines += [f"## The pilot's choice at more seeds: {task}, {noise} demos", "", *run_table(records),
-                  *goals(records, CHOSEN), *early_online(records)]  # fmt: skip
+                  *goals(records, CHOSEN), *unseen,
+                  *early_online(records)]  # fmt: skip
     return lines
 
 
@@ -424,8 +433,11 @@ def beyond_the_pilot_seeds(results: Path) -> list[str]:
             theirs = [chosen[r["seed"]] for r in runs]
             lowest, step = _lowest_mean_evaluation(runs)
             offline = np.mean([r["offline_success"] for r in runs])
+            versus_chosen = [
+                a["final_success"] - b["final_success"] for a, b in zip(runs, theirs, strict=True)
+            ]
             summary.append(f"- **{PILOT_METHODS[method]}** ({_seeds(runs)}): end - the chosen arm's "
-                           f"{np.mean([a['final_success'] - b['final_success'] for a, b in zip(runs, theirs, strict=True)]):+.2f}, "
+                           f"{np.mean(versus_chosen):+.2f}, "
                            f"- its ACT {np.mean([r['final_success'] - r['act_success'] for r in runs]):+.2f}; lowest "
                            f"evaluation (mean) {lowest:.2f} at {step} env steps against {offline:.2f} after the offline "
                            f"phase (the chosen arm: {_lowest_mean_evaluation(theirs)[0]:.2f} against "
@@ -440,7 +452,8 @@ def beyond_the_pilot_seeds(results: Path) -> list[str]:
             *rows, "", *summary, ""]  # fmt: skip
 
 
-LONGER = "proposals_30k"  # under results/campaign/: the chosen arm with 30k online env steps (main_comparison --act_from)
+# under results/campaign/: the chosen arm with 30k online env steps (main_comparison --act_from)
+LONGER = "proposals_30k"
 LONGER_STEPS = (10_000, 20_000, 30_000)
 
 
@@ -454,8 +467,10 @@ def longer_budget(results: Path) -> list[str]:
             continue
         # the ACT records of the very folders these runs started from (the 10k experiment's)
         started_from = {r["act_dir"] for r in runs}
-        acts = [r for _, r in read_records(results / "campaign" / "proposals" / noise, f"runs/state/act/{task}/seed*.json")
-                if r["run_dir"] in started_from]  # fmt: skip
+        act_records = read_records(
+            results / "campaign" / "proposals" / noise, f"runs/state/act/{task}/seed*.json"
+        )
+        acts = [r for _, r in act_records if r["run_dir"] in started_from]
         lines += [f"## The pilot's choice at {LONGER_STEPS[-1] // 1000}k env steps: {task}, {noise} demos", "",
                   f"Three times the online env steps and updates, from the ACTs of the {LONGER_STEPS[0] // 1000}k "
                   f"runs as they are (`--act_from`, {acts[0]['updates'] if acts else '-'} updates each): the "

@@ -257,3 +257,33 @@ def test_candidates_past_the_pilot_seeds_sit_beside_the_chosen_arm_of_the_same_s
         in text
     )
     assert "against 0.75 after the offline phase (the chosen arm: 0.50 against 0.70)" in text
+
+
+def test_the_chosen_arm_is_also_reported_at_the_seeds_the_pilot_did_not_see(tmp_path):
+    """The pilot chose the arm on its seeds: the 5-seed section also gives the goals at the other seeds alone,
+    so the estimate is free of that selection (+0.30 at the pilot's seeds, +0.00 at the others)."""
+    chosen, task = bc_prior_report.CHOSEN, bc_prior_report.PILOT_TASK
+    for s in range(5):
+        final = 0.9 if s in bc_prior_report.PILOT_SEEDS else 0.6
+        curve = [{"phase": "online", "env_step": 1000, "success_rate": 0.6}]
+        for method, record in (("act", {"final_success": 0.6}),
+                               (chosen, {"final_success": final, "act_success": 0.6, "curve": curve})):  # fmt: skip
+            path = (
+                tmp_path
+                / "campaign"
+                / "proposals"
+                / "noisy"
+                / "runs"
+                / "state"
+                / method
+                / task
+                / f"seed{s}.json"
+            )
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps({"method": method, "seed": s, "task": task, "env_steps": 1000,
+                                        "offline_success": 0.6, "final_successes": [True], **record}))  # fmt: skip
+    text = "\n".join(bc_prior_report.chosen_at_five_seeds(tmp_path))
+    everywhere, unseen = text.split("The same at the seeds the pilot did not see")
+    assert "Goals, seeds 0-4" in everywhere and "Goals, seeds 2-4" in unseen
+    assert re.search(r"its own ACT, default modes .*: \+0\.00 \[\+0\.00, \+0\.00\]", unseen)
+    assert not re.search(r"its own ACT, default modes .*: \+0\.00 \[", everywhere)
