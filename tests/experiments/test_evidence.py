@@ -195,33 +195,31 @@ def test_the_goals_are_reported_met_only_where_the_numbers_meet_them():
     assert "default modes" in text and text.count("**not met**") == 3  # +0.05 - ACT, +0.05 gain, the dip
 
 
+def _write_record(results, folder, method, seed, record, task="pick-place-v3", noise="noisy"):
+    """A crafted run record at results/campaign/<folder>/<noise>/runs/state/<method>/<task>/seed<seed>.json."""
+    path = results / "campaign" / folder / noise / "runs" / "state" / method / task / f"seed{seed}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"method": method, "seed": seed, "task": task, **record}))
+
+
 def test_the_longer_budget_reads_its_runs_at_10k_20k_30k_and_pairs_them_with_the_10k_runs_acts(tmp_path):
     """bc_prior.md's 30k section: each seed's success at 10k / 20k / 30k env steps from its own curve, and the
     goals at the end against the ACT records of the 10k experiment (the ACTs these runs started from)."""
-    chosen, task = bc_prior_report.CHOSEN, "pick-place-v3"
-
-    def write(folder, method, seed, record):
-        path = (
-            tmp_path / "campaign" / folder / "noisy" / "runs" / "state" / method / task / f"seed{seed}.json"
-        )
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({"method": method, "seed": seed, "task": task, **record}))
-
+    chosen = bc_prior_report.CHOSEN
     for s in range(3):
-        act_dir = f"outputs/experiments/proposals/noisy/runs/state/act/{task}/seed{s}"
-        write("proposals", "act", s, {"final_success": 0.6, "offline_success": 0.6, "updates": 5300,
-                                      "run_dir": act_dir})  # fmt: skip
+        act_dir = f"outputs/experiments/proposals/noisy/runs/state/act/pick-place-v3/seed{s}"
+        act = {"final_success": 0.6, "offline_success": 0.6, "updates": 5300, "run_dir": act_dir}
+        _write_record(tmp_path, "proposals", "act", s, act)
         curve = [{"phase": "offline", "env_step": 0, "success_rate": 0.6}]
         curve += [{"phase": "online", "env_step": t, "success_rate": 0.5 + 0.1 * t / 10_000 + 0.01 * s}
                   for t in range(10_000, 30_001, 10_000)]  # fmt: skip
-        write(bc_prior_report.LONGER, chosen, s, {"env_steps": 30_000, "offline_success": 0.6,
-                                                  "final_success": curve[-1]["success_rate"], "act_success": 0.6,
-                                                  "act_dir": act_dir, "curve": curve})  # fmt: skip
+        hybrid = {"env_steps": 30_000, "offline_success": 0.6, "final_success": curve[-1]["success_rate"],
+                  "act_success": 0.6, "act_dir": act_dir, "curve": curve}  # fmt: skip
+        _write_record(tmp_path, bc_prior_report.LONGER, chosen, s, hybrid)
     text = "\n".join(bc_prior_report.longer_budget(tmp_path))
     assert "at 30k env steps: pick-place-v3, noisy demos" in text and "5300 updates each" in text
-    assert (
-        "| 2 | 0.60 | 0.60 | 0.62 | 0.62 | 0.72 | 0.82 |" in text
-    )  # seed, ACT, offline, lowest, 10k, 20k, 30k
+    # seed, ACT, after offline, lowest, at 10k, 20k, 30k
+    assert "| 2 | 0.60 | 0.60 | 0.62 | 0.62 | 0.72 | 0.82 |" in text
     assert re.search(r"seeds 0-2 at 30000 env steps", text)
     assert re.search(r"its own ACT, default modes .*: \+0\.21 \[\+0\.20, \+0\.22\] .*: \*\*met\*\*", text)
     assert re.search(r"lowest evaluation, mean over seeds: 0\.61 at 10000 .*>= 0\.55\): \*\*met\*\*", text)
@@ -230,18 +228,16 @@ def test_the_longer_budget_reads_its_runs_at_10k_20k_30k_and_pairs_them_with_the
 def test_candidates_past_the_pilot_seeds_sit_beside_the_chosen_arm_of_the_same_seed(tmp_path):
     """bc_prior.md's section on the chosen arm's candidates at the seeds past the pilot's: each seed's levels
     beside the chosen arm's of that seed, the pilot's seeds left to the pilot's table."""
-    chosen, candidate, task = bc_prior_report.CHOSEN, bc_prior_report.ON_THE_CHOSEN_ARM[1], "pick-place-v3"
+    chosen, candidate = bc_prior_report.CHOSEN, bc_prior_report.ON_THE_CHOSEN_ARM[1]
 
     def write(method, seed, levels):
         offline, at1k, end = levels
-        path = tmp_path / "campaign" / bc_prior_report.PILOT / method / task / f"seed{seed}.json"
-        path.parent.mkdir(parents=True, exist_ok=True)
         curve = [{"phase": "offline", "env_step": 0, "success_rate": offline}]
         curve += [
             {"phase": "online", "env_step": t, "success_rate": x} for t, x in ((1000, at1k), (2000, end))
         ]
-        path.write_text(json.dumps({"method": method, "seed": seed, "task": task, "act_success": 0.75,
-                                    "offline_success": offline, "final_success": end, "curve": curve}))  # fmt: skip
+        _write_record(tmp_path, "proposals", method, seed, {"act_success": 0.75, "offline_success": offline,
+                                                             "final_success": end, "curve": curve})  # fmt: skip
 
     write(chosen, 3, (0.75, 0.55, 0.75))
     write(candidate, 3, (0.75, 0.80, 0.85))
@@ -262,26 +258,14 @@ def test_candidates_past_the_pilot_seeds_sit_beside_the_chosen_arm_of_the_same_s
 def test_the_chosen_arm_is_also_reported_at_the_seeds_the_pilot_did_not_see(tmp_path):
     """The pilot chose the arm on its seeds: the 5-seed section also gives the goals at the other seeds alone,
     so the estimate is free of that selection (+0.30 at the pilot's seeds, +0.00 at the others)."""
-    chosen, task = bc_prior_report.CHOSEN, bc_prior_report.PILOT_TASK
+    chosen = bc_prior_report.CHOSEN
     for s in range(5):
         final = 0.9 if s in bc_prior_report.PILOT_SEEDS else 0.6
         curve = [{"phase": "online", "env_step": 1000, "success_rate": 0.6}]
-        for method, record in (("act", {"final_success": 0.6}),
-                               (chosen, {"final_success": final, "act_success": 0.6, "curve": curve})):  # fmt: skip
-            path = (
-                tmp_path
-                / "campaign"
-                / "proposals"
-                / "noisy"
-                / "runs"
-                / "state"
-                / method
-                / task
-                / f"seed{s}.json"
-            )
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps({"method": method, "seed": s, "task": task, "env_steps": 1000,
-                                        "offline_success": 0.6, "final_successes": [True], **record}))  # fmt: skip
+        common = {"env_steps": 1000, "offline_success": 0.6, "final_successes": [True]}
+        _write_record(tmp_path, "proposals", "act", s, {**common, "final_success": 0.6})
+        _write_record(tmp_path, "proposals", chosen, s,
+                      {**common, "final_success": final, "act_success": 0.6, "curve": curve})  # fmt: skip
     text = "\n".join(bc_prior_report.chosen_at_five_seeds(tmp_path))
     everywhere, unseen = text.split("The same at the seeds the pilot did not see")
     assert "Goals, seeds 0-4" in everywhere and "Goals, seeds 2-4" in unseen
