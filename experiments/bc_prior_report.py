@@ -106,6 +106,18 @@ def _offline_end(record):
     return next((e for e in reversed(record.get("curve") or []) if e["phase"] == "offline"), None)
 
 
+def _levels(r) -> list[str]:
+    """After the offline phase, at 1k, the lowest online evaluation, the end."""
+    online = [e["success_rate"] for e in r.get("curve") or [] if e["phase"] == "online"]
+    at1k = _curve_at(r, 1000)
+    return [
+        f"{r['offline_success']:.2f}",
+        _f(at1k and at1k["success_rate"]),
+        _f(min(online, default=None)),
+        f"{r['final_success']:.2f}",
+    ]
+
+
 def status(cells) -> list[str]:
     parts = []
     for (noise, task), records in cells.items():
@@ -354,11 +366,9 @@ def pilot(results: Path) -> list[str]:
     for method, name in PILOT_METHODS.items():
         runs = _runs(records, method)
         for r in runs:
-            online = [e["success_rate"] for e in r.get("curve") or [] if e["phase"] == "online"]
-            at1k, acting_target = _curve_at(r, 1000), campaign.bc_share_means(r)
-            lines.append(f"| {name} | {r['seed']} | {r['act_success']:.2f} | {r['offline_success']:.2f} | "
-                         f"{_f(at1k and at1k['success_rate'])} | {_f(min(online, default=None))} | "
-                         f"{r['final_success']:.2f} | {r['final_success'] - r['offline_success']:+.2f} | "
+            acting_target = campaign.bc_share_means(r)
+            lines.append(f"| {name} | {r['seed']} | {r['act_success']:.2f} | " + " | ".join(_levels(r)) + " | "
+                         f"{r['final_success'] - r['offline_success']:+.2f} | "
                          f"{r['final_success'] - r['act_success']:+.2f} | {_f(acting_target[0])} / "
                          f"{_f(acting_target[1])} | {_critic_wall(r)} |")  # fmt: skip
         if not runs:
@@ -404,18 +414,6 @@ ON_THE_CHOSEN_ARM = (
     "cqnas_k4_act_prior_pref_noise_executed_min2",
     "cqnas_k4_act_prior_pref_noise_executed_bconly2000",
 )
-
-
-def _levels(r) -> list[str]:
-    """After the offline phase, at 1k, the lowest online evaluation, the end."""
-    online = [e["success_rate"] for e in r["curve"] if e["phase"] == "online"]
-    at1k = _curve_at(r, 1000)
-    return [
-        f"{r['offline_success']:.2f}",
-        _f(at1k and at1k["success_rate"]),
-        _f(min(online)),
-        f"{r['final_success']:.2f}",
-    ]
 
 
 def beyond_the_pilot_seeds(results: Path) -> list[str]:
