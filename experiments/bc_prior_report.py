@@ -293,6 +293,11 @@ PILOT_METHODS = {
 }
 
 
+def _pilot_records(results: Path) -> list[dict]:
+    """Every record of the pilot's cell (every method and seed, issue 41's runs past the pilot's seeds too)."""
+    return [r for _, r in read_records(results / "campaign" / PILOT, f"*/{PILOT_TASK}/seed*.json")]
+
+
 def _critic_wall(record) -> str:
     """The critic part's wall-clock; a lower bound where a launch was killed before its time was counted."""
     wall, made = record.get("critic_wall_s") or 0, record.get("launches")
@@ -324,8 +329,8 @@ def _pair_interval(outcomes) -> tuple[float, float, float]:
 def _at_validated_best_modes(records, method, runs) -> str | None:
     """Hybrid - its own ACT, each at its best execution mode chosen on the validation start states (over the
     pilot's seeds of each), paired by start state; None where the modes or ACT's validation are missing."""
-    best = campaign.best_modes(records, "pick-place-v3")
-    chosen = campaign.chosen_on(records, "pick-place-v3")
+    best = campaign.best_modes(records, PILOT_TASK)
+    chosen = campaign.chosen_on(records, PILOT_TASK)
     if chosen.get(method) != "validation" or chosen.get("act") != "validation":
         return None
     acts = {r["seed"]: r for r in _runs(records, "act")}
@@ -341,8 +346,7 @@ def _at_validated_best_modes(records, method, runs) -> str | None:
 def pilot(results: Path) -> list[str]:
     """Issue 41's pilot: several candidates per state, a BC-only warm-up, a calibrated critic and the noise's
     placement, against each seed's own ACT."""
-    root = results / "campaign" / PILOT
-    records = [r for _, r in read_records(root, "*/pick-place-v3/seed*.json") if r["seed"] in PILOT_SEEDS]
+    records = [r for r in _pilot_records(results) if r["seed"] in PILOT_SEEDS]
     if not any(r["method"] in PILOT_METHODS for r in records):
         return []
     lines = ["## Candidates for the online phase: the pilot (pick-place-v3, noisy)", "",
@@ -419,7 +423,7 @@ ON_THE_CHOSEN_ARM = (
 def beyond_the_pilot_seeds(results: Path) -> list[str]:
     """The candidates built on the chosen arm, at the seeds past the pilot's (where the chosen arm dipped),
     each seed beside the chosen arm's run of the same seed and ACT."""
-    records = [r for _, r in read_records(results / "campaign" / PILOT, "*/pick-place-v3/seed*.json")]
+    records = _pilot_records(results)
     chosen = {r["seed"]: r for r in _runs(records, CHOSEN)}
     rows, summary = [], []
     for method in ON_THE_CHOSEN_ARM:
